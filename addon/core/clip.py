@@ -1,0 +1,141 @@
+"""Clips: a skeleton plus per-frame local rotations and translations, in metres, Blender axes.
+
+Conventions inside Courtside (core, Blender side and training alike): right-handed, Z up, metres,
+quaternions (w, x, y, z), angles in radians. BVH files (Y up, any unit) are converted once, here.
+"""
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+
+from . import quat
+from .bvh import BVHFile, read_bvh
+from .errors import CourtsideError
+from .skeleton import Skeleton, forward_kinematics
+from .roles import detect_roles
+from .units import detect_unit_scale, standing_height, up_axis
+
+COMMON_FPS = (24.0, 25.0, 30.0, 48.0, 50.0, 60.0, 100.0, 120.0, 240.0)
+
+# File axes -> Blender axes: Y-up files as Blender's BVH importer maps them (forward -Z, up Y),
+# a +90 degree turn about X: (x, y, z) -> (x, -z, y). Z-up files are taken as they are.
+_Y_UP_TO_Z_UP = quat.from_axis_angle(np.array([1.0, 0.0, 0.0]), np.pi / 2)
+
+
+@dataclass
+class Clip:
+    name: str
+    skeleton: Skeleton
+    rotations: np.ndarray  # (F, J, 4) local rotations
+    translations: np.ndarray  # (F, J, 3) local translations (rest offsets where not animated)
+    fps: float
+    source: str = ""
+    unit_scale: float = 1.0  # file units * unit_scale = metres
+    unit_name: str = "m"
+    tpose_frame: int | None = None  # index in the source file of the removed T-pose frame
+    roles: dict = field(default_factory=dict)
+    mirror_pairs: list = field(default_factory=list)
+    mirrored: bool = False
+    ball: np.ndarray | None = None  # (F, 3) ball centre, NaN where unknown; None: no ball track
+    ball_source: str = "none"  # "joint:<name>", "file:<path>", "object:<name>", "none"
+    standing_height_m: float | None = None  # measured on the T-pose frame when there is one
+
+    @property
+    def frames(self) -> int:
+        return len(self.rotations)
+
+    @property
+    def duration(self) -> float:
+        return self.frames / self.fps
+
+    @property
+    def root_positions(self) -> np.ndarray:
+        return self.translations[:, 0]
+
+    def world(self):
+        """(global rotations (F, J, 4), global positions (F, J, 3))."""
+        return forward_kinematics(self.skeleton.parents, self.rotations, self.translations)
+
+    def world_positions(self) -> np.ndarray:
+        return self.world()[1]
+
+    def height(self) -> float:
+        """Standing height in metres: the calibration (T-pose) frame if there was one, else the rest pose."""
+        return self.standing_height_m or standing_height(self.skeleton, axis=2)
+
+    def with_frames(self, index, **changes) -> "Clip":
+        ball = None if self.ball is None else self.ball[index]
+        return replace(self, rotations=self.rotations[index], translations=self.translations[index], ball=ball,
+                       **changes)
+
+
+def pose_height(skeleton: Skeleton, rotations: np.ndarray, translations: np.ndarray) -> float:
+    """Vertical extent (Z) of one pose, End Sites included."""
+    g_rot, g_pos = forward_kinematics(skeleton.parents, rotations[None], translations[None])
+    has_tail = ~np.isnan(skeleton.tails[:, 0])
+    tips = g_pos[0, has_tail] + quat.rotate(g_rot[0, has_tail], skeleton.tails[has_tail])
+    z = np.concatenate([g_pos[0, :, 2], tips[:, 2]])
+    return float(z.max() - z.min())
+
+
+def snap_fps(fps: float) -> float:
+    """1/0.0083333 = 120.0005: snap to a common rate when within 0.05 %."""
+    for common in COMMON_FPS:
+        if abs(fps - common) <= 5e-4 * common:
+            return common
+    return fps
+
+
+def clip_from_bvh(bvh: BVHFile, unit_scale: float | None = None, name: str | None = None) -> Clip:
+    """Convert a parsed BVH to a Clip in metres and Blender axes (nothing trimmed yet)."""
+    skeleton = Skeleton(bvh.names, bvh.parents, bvh.offsets, bvh.tails)
+    roles = detect_roles(skeleton)
+    axis = up_axis(skeleton, roles.get("head"), [roles.get("left_foot"), roles.get("right_foot")])
+    if unit_scale is None:
+        unit_scale, unit_name = detect_unit_scale(standing_height(skeleton, axis))
+    else:
+        unit_name = "user"
+    rotations, translations = _local_transforms(bvh)
+    if axis == 1:  # Y up: conjugate every rotation by the axis change, rotate every translation
+        to_z = _Y_UP_TO_Z_UP
+        rotations = quat.multiply(quat.multiply(to_z, rotations), quat.conjugate(to_z))
+        translations = quat.rotate(to_z, translations)
+        skeleton = skeleton.rotated(to_z)
+    elif axis == 0:
+        raise CourtsideError("the skeleton stands along the X axis; only Y-up and Z-up files are supported",
+                             bvh.path)
+    skeleton = skeleton.scaled(unit_scale)
+    translations = translations * unit_scale
+    stem = os.path.splitext(os.path.basename(bvh.path))[0]
+    return Clip(name=name or stem, skeleton=skeleton, rotations=quat.make_continuous(rotations),
+                translations=translations, fps=snap_fps(bvh.fps), source=bvh.path,
+                unit_scale=float(unit_scale), unit_name=unit_name)
+
+
+def _local_transforms(bvh: BVHFile):
+    frames, joints = bvh.frames, len(bvh.names)
+    cols = bvh.channel_columns()
+    rotations = np.empty((frames, joints, 4))
+    translations = np.broadcast_to(bvh.offsets, (frames, joints, 3)).copy()
+    # Position channels replace the offset (as MotionBuilder and Blender's importer read them).
+    for axis in range(3):
+        animated = np.flatnonzero(cols[:, axis] >= 0)
+        translations[:, animated, axis] = bvh.motion[:, cols[animated, axis]]
+    # Joints sharing a rotation order are converted in one call.
+    orders: dict[str, list[int]] = {}
+    for j in range(joints):
+        orders.setdefault(bvh.rotation_order(j), []).append(j)
+    for order, group in orders.items():
+        if not order:
+            rotations[:, group] = quat.identity()
+            continue
+        order_cols = np.array([[cols[j, 3 + "XYZ".index(a)] for a in order] for j in group])
+        angles = np.radians(bvh.motion[:, order_cols])  # (F, G, len(order))
+        rotations[:, group] = quat.from_euler(angles, order)
+    return rotations, translations
+
+
+def load_bvh_clip(path, unit_scale: float | None = None) -> Clip:
+    return clip_from_bvh(read_bvh(path), unit_scale=unit_scale)

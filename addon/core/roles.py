@@ -1,0 +1,164 @@
+"""Bone roles and left/right mirror pairs, detected from joint names.
+
+Works for CMU (MotionBuilder-friendly: LeftUpLeg, LHipJoint, LThumb), Mixamo (mixamorig:LeftArm),
+3ds Max Biped (Bip01 L Thigh), Blender (thigh.L, hand_l) and the paper's 26-bone set. Roles are a
+plain dict of names, so users can edit them and they serialise into the sidecar as they are.
+"""
+from __future__ import annotations
+
+import re
+
+import numpy as np
+
+from .skeleton import Skeleton
+
+SIDES = ("left", "right")
+LIMB_ROLES = ("shoulder", "upper_arm", "forearm", "hand", "upper_leg", "lower_leg", "foot", "toe")
+# Roles the motion engine needs; the posture set is derived, the rest must be found.
+REQUIRED_ROLES = ("hips", "head", "left_hand", "right_hand", "left_foot", "right_foot")
+
+# Base names (side token removed, lower case, separators removed) -> limb role.
+_LIMB_PATTERNS = [
+    ("finger", r"(finger|thumb|index|middle|ring|pinky|little|hand(index|thumb|middle|ring|pinky))(base)?\d*"),
+    ("toe", r"(toebase|toes?|toe_?end|ball(of)?foot)\d*"),
+    ("upper_leg", r"(upleg|upperleg|thigh|femur)\d*"),
+    ("lower_leg", r"(leg|lowerleg|calf|shin|knee|tibia)\d*"),
+    ("foot", r"(foot|ankle)\d*"),
+    ("shoulder", r"(shoulder|clavicle|collar)\d*"),
+    ("forearm", r"(forearm|lowerarm|elbow)\d*"),
+    ("upper_arm", r"(arm|upperarm|humerus)\d*"),
+    ("hand", r"(hand|wrist)\d*"),
+    ("hip_joint", r"(hipjoint|hip)\d*"),
+]
+_CENTER_PATTERNS = [
+    ("hips", r"(hips|pelvis|root|hip)"),
+    ("head", r"head"),
+    ("neck", r"neck\d*"),
+    ("spine", r"(spine|chest|upperchest|lowerback|abdomen|torso|back)\d*"),
+]
+BALL_NAMES = re.compile(r"^(basket)?ball\d*$")
+
+# Side tokens, tried in order: (regex with one group for the side letter/word, left, right).
+_SIDE_RULES = [
+    (re.compile(r"(Left|Right)"), "Left", "Right"),
+    (re.compile(r"(left|right)"), "left", "right"),
+    (re.compile(r"(LEFT|RIGHT)"), "LEFT", "RIGHT"),
+    (re.compile(r"(?<=[ _.\-:])([LR])(?=[ _.\-])"), "L", "R"),  # Bip01 L Thigh, l_hand style
+    (re.compile(r"(?<=[ _.\-:])([lr])(?=[ _.\-])"), "l", "r"),
+    (re.compile(r"[._\-]([LR])$"), "L", "R"),  # thigh.L, hand_R
+    (re.compile(r"[._\-]([lr])$"), "l", "r"),  # hand_l
+    (re.compile(r"^(?:[^:]*:)?([LR])(?=[A-Z_.\- ])"), "L", "R"),  # LHipJoint, LThumb, R_Hand
+    (re.compile(r"^(?:[^:]*:)?([lr])(?=[_.\-])"), "l", "r"),  # l_hand
+]
+
+
+def strip_namespace(name: str) -> str:
+    """'mixamorig:LeftArm' -> 'LeftArm', 'Bip01 L Thigh' -> 'L Thigh'."""
+    name = name.rsplit(":", 1)[-1].rsplit("|", 1)[-1]
+    return re.sub(r"^(Bip\d+|Bone\d*)\s+", "", name)
+
+
+def side_of(name: str) -> tuple[str | None, str]:
+    """('left' | 'right' | None, base name without the side token), from the joint name."""
+    short = strip_namespace(name)
+    for rule, left, right in _SIDE_RULES:
+        m = rule.search(short)
+        if m:
+            side = "left" if m.group(1) == left else "right"
+            base = short[: m.start(1)] + short[m.end(1):]
+            return side, base
+    return None, short
+
+
+def _normalise(base: str) -> str:
+    return re.sub(r"[\s_.\-:]", "", base).lower()
+
+
+def classify(name: str) -> tuple[str | None, str | None]:
+    """(side, role) for one joint name; role None when the name says nothing we know."""
+    side, base = side_of(name)
+    key = _normalise(base)
+    if BALL_NAMES.match(key):
+        return None, "ball"
+    if side is not None:
+        for role, pattern in _LIMB_PATTERNS:
+            if re.fullmatch(pattern, key):
+                return side, role
+        return side, None
+    for role, pattern in _CENTER_PATTERNS:
+        if re.fullmatch(pattern, key):
+            return None, role
+    if re.fullmatch(r"(head|skull)(top|end|site|_?end)\d*", key):
+        return None, "head_end"
+    return None, None
+
+
+def mirror_name(name: str) -> str | None:
+    """The name with its side token swapped, or None for a centre joint."""
+    short = strip_namespace(name)
+    prefix = name[: len(name) - len(short)]
+    for rule, left, right in _SIDE_RULES:
+        m = rule.search(short)
+        if m:
+            swapped = right if m.group(1) == left else left
+            return prefix + short[: m.start(1)] + swapped + short[m.end(1):]
+    return None
+
+
+def mirror_pairs(names) -> list[tuple[str, str]]:
+    """(left, right) name pairs present in the skeleton, in skeleton order of the left joint."""
+    present = set(names)
+    pairs = []
+    for name in names:
+        side, _ = side_of(name)
+        other = mirror_name(name)
+        if side == "left" and other in present:
+            pairs.append((name, other))
+    return pairs
+
+
+def mirror_permutation(names, pairs) -> np.ndarray:
+    """Index array swapping each left joint with its right partner (identity for centre joints)."""
+    index = {n: i for i, n in enumerate(names)}
+    perm = np.arange(len(names))
+    for left, right in pairs:
+        perm[index[left]], perm[index[right]] = index[right], index[left]
+    return perm
+
+
+def detect_roles(skeleton: Skeleton) -> dict:
+    """Role -> joint name (or list of names for 'spine' and 'posture').
+
+    Limb roles are the first (closest to the root) joint of each kind per side; the spine chain is
+    the path from the hips to the head; the posture set is every joint but fingers and the ball.
+    """
+    roles: dict = {}
+    kinds = [classify(n) for n in skeleton.names]
+    for j, (side, role) in enumerate(kinds):
+        if role is None:
+            continue
+        key = f"{side}_{role}" if side else role
+        if role in ("spine", "finger"):
+            continue
+        roles.setdefault(key, skeleton.names[j])
+    # The hips are the root of the body: prefer the actual root over a later "hip" match.
+    body_roots = [j for j, p in enumerate(skeleton.parents) if p < 0 and kinds[j][1] != "ball"]
+    if "hips" not in roles and body_roots:
+        roles["hips"] = skeleton.names[body_roots[0]]
+    if "head" in roles and "hips" in roles:
+        chain = []
+        j = skeleton.parents[skeleton.index(roles["head"])]
+        hips = skeleton.index(roles["hips"])
+        while j >= 0 and j != hips:
+            chain.append(skeleton.names[j])
+            j = skeleton.parents[j]
+        roles["spine"] = chain[::-1]
+    roles["posture"] = [n for n, (side, role) in zip(skeleton.names, kinds) if role not in ("finger", "ball")]
+    ball = [n for n, (_, role) in zip(skeleton.names, kinds) if role == "ball"]
+    if ball:
+        roles["ball"] = ball[0]
+    return roles
+
+
+def missing_roles(roles: dict, required=REQUIRED_ROLES) -> list[str]:
+    return [r for r in required if not roles.get(r)]

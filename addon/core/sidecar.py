@@ -1,0 +1,99 @@
+"""Per-clip sidecar files (`<name>.courtside.json` next to the mocap), versioned, written atomically.
+
+The sidecar keeps what a user decided about a clip (roles, ball source, and later contacts and
+labels) outside the .blend, so it survives re-import and can be versioned with the mocap.
+"""
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import tempfile
+from pathlib import Path
+
+from .errors import CourtsideError
+
+FORMAT = "courtside-sidecar"
+VERSION = 1
+SUFFIX = ".courtside.json"
+
+
+def sidecar_path(mocap_path, folder=None) -> Path:
+    """Where the sidecar of `mocap_path` lives: next to it, or in `folder` when given."""
+    mocap = Path(mocap_path)
+    return (Path(folder) if folder else mocap.parent) / (mocap.stem + SUFFIX)
+
+
+def file_digest(path) -> str:
+    h = hashlib.sha1()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
+def new_sidecar(mocap_path) -> dict:
+    return {"format": FORMAT, "version": VERSION,
+            "source": {"file": Path(mocap_path).name, "sha1": file_digest(mocap_path)}}
+
+
+def read_sidecar(path) -> dict | None:
+    """The sidecar's content, or None when there is none. A damaged one is an error, not ignored."""
+    path = Path(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        return None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise CourtsideError(f"cannot read sidecar ({exc})", path) from None
+    try:
+        data = json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise CourtsideError(f"sidecar is not valid JSON ({exc.msg})", path, exc.lineno) from None
+    if not isinstance(data, dict) or data.get("format") != FORMAT:
+        raise CourtsideError(f"not a Courtside sidecar (no \"format\": \"{FORMAT}\")", path)
+    version = data.get("version")
+    if not isinstance(version, int) or version < 1:
+        raise CourtsideError("sidecar has no valid version", path)
+    if version > VERSION:
+        raise CourtsideError(f"sidecar version {version} is newer than this Courtside ({VERSION}); update", path)
+    return data
+
+
+def write_atomic(path, text: str) -> None:
+    """Write to a temporary file in the same folder, fsync, then rename over the target.
+
+    A crash at any moment leaves either the old file or the new one, never a truncated file.
+    """
+    path = Path(path)
+    try:
+        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    except OSError as exc:
+        raise CourtsideError(f"cannot write here ({exc.strerror or exc})", path) from None
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8") as f:
+            f.write(text)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException as exc:
+        try:
+            os.unlink(tmp)
+        except OSError:
+            pass
+        if isinstance(exc, OSError):
+            raise CourtsideError(f"cannot write file ({exc.strerror or exc})", path) from None
+        raise
+    try:  # make the rename itself durable
+        dir_fd = os.open(path.parent, os.O_RDONLY)
+        try:
+            os.fsync(dir_fd)
+        finally:
+            os.close(dir_fd)
+    except OSError:
+        pass
+
+
+def write_sidecar(path, data: dict) -> None:
+    data = {**data, "format": FORMAT, "version": VERSION}
+    write_atomic(path, json.dumps(data, indent=2, sort_keys=False) + "\n")

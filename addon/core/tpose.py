@@ -1,0 +1,68 @@
+"""T-pose (calibration pose) detection: arms out sideways, level, and a jump to the next frame.
+
+Capture sessions usually start (sometimes end) with a calibration pose that is not part of the
+motion; every CMU file has one at frame 0. Only the first and last frames are candidates.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from .clip import Clip, pose_height
+
+ARM_LEVEL_MIN = 0.85  # horizontal share of the shoulder->hand vector (about 30 degrees)
+ARMS_OPPOSED_MAX = -0.8  # cosine between the two arms (pointing apart)
+JUMP_RATIO_MIN = 4.0  # pose change to the neighbour frame against the clip's median change
+
+
+def _arm_vectors(clip: Clip, positions: np.ndarray):
+    roles = clip.roles
+    names = clip.skeleton.names
+    vectors = []
+    for side in ("left", "right"):
+        root = roles.get(f"{side}_upper_arm") or roles.get(f"{side}_shoulder")
+        hand = roles.get(f"{side}_hand")
+        if not root or not hand:
+            return None
+        vectors.append(positions[:, names.index(hand)] - positions[:, names.index(root)])
+    return vectors
+
+
+def tpose_score(clip: Clip, positions: np.ndarray) -> np.ndarray:
+    """Per frame True where both arms are level and point away from each other."""
+    arms = _arm_vectors(clip, positions)
+    if arms is None:
+        return np.zeros(len(positions), dtype=bool)
+    level = []
+    for v in arms:
+        length = np.maximum(np.linalg.norm(v, axis=-1), 1e-9)
+        level.append(np.linalg.norm(v[:, :2], axis=-1) / length >= ARM_LEVEL_MIN)
+    a, b = (v / np.maximum(np.linalg.norm(v, axis=-1, keepdims=True), 1e-9) for v in arms)
+    opposed = np.sum(a * b, axis=-1) <= ARMS_OPPOSED_MAX
+    return level[0] & level[1] & opposed
+
+
+def _pose_change(positions: np.ndarray) -> np.ndarray:
+    """Mean joint displacement between consecutive frames, root motion removed."""
+    local = positions - positions[:, :1]
+    return np.linalg.norm(np.diff(local, axis=0), axis=-1).mean(axis=-1)
+
+
+def detect_tpose(clip: Clip) -> int | None:
+    """Index of the calibration frame (first or last), or None."""
+    if clip.frames < 3:
+        return None
+    positions = clip.world_positions()
+    tpose = tpose_score(clip, positions)
+    change = _pose_change(positions)
+    typical = max(float(np.median(change)), 1e-6)
+    for frame, step in ((0, change[0]), (clip.frames - 1, change[-1])):
+        if tpose[frame] and step >= JUMP_RATIO_MIN * typical:
+            return frame
+    return None
+
+
+def remove_frame(clip: Clip, frame: int) -> Clip:
+    """Drop the calibration frame, measuring the standing height on it first (legs straight)."""
+    height = pose_height(clip.skeleton, clip.rotations[frame], clip.translations[frame])
+    keep = np.delete(np.arange(clip.frames), frame)
+    return clip.with_frames(keep, tpose_frame=frame, standing_height_m=height)

@@ -1,0 +1,1 @@
+"""The `courtside` command line: the batch face of the product."""
