@@ -74,11 +74,13 @@ def _bpy_package_dir() -> Path:
 def blender_ext_script() -> Path:
     """Path of `blender_ext.py` inside the installed bpy wheel (`bpy/<version>/scripts/...`)."""
     relative = "scripts/addons_core/bl_pkg/cli/blender_ext.py"
-    # Walk up because an imported bpy reports a deeper `__file__` than the wheel's package.
-    for folder in (_bpy_package_dir(), *_bpy_package_dir().parents):
-        for candidate in (*folder.glob(relative), *folder.glob(f"*/{relative}")):
-            return candidate
-    raise ExtensionBuildError(f"blender_ext.py not found in the bpy package at {_bpy_package_dir()}")
+    package = _bpy_package_dir()
+    # Walk up a little: once imported, bpy reports `bpy/<version>/scripts/modules/bpy/`.
+    for folder in (package, *package.parents[:4]):
+        candidates = sorted((*folder.glob(relative), *folder.glob(f"*/{relative}")))
+        if candidates:
+            return candidates[-1]
+    raise ExtensionBuildError(f"blender_ext.py not found in the bpy package at {package}")
 
 
 def blender_valid_tags_file() -> Path:
@@ -106,7 +108,10 @@ def validate_extension(path: Path) -> str:
 
 def read_pins(pyproject: Path = PYPROJECT_PATH) -> dict[str, str]:
     """The exact `name==version` pins of the bundled distributions, from pyproject.toml."""
-    dependencies = tomllib.loads(pyproject.read_text())["project"]["dependencies"]
+    try:
+        dependencies = tomllib.loads(pyproject.read_text())["project"]["dependencies"]
+    except (OSError, KeyError, tomllib.TOMLDecodeError) as error:
+        raise ExtensionBuildError(f"cannot read the dependency pins from {pyproject}: {error!r}") from error
     pins = {}
     for requirement in dependencies:
         match = re.fullmatch(r"\s*([A-Za-z0-9_.-]+)\s*==\s*([^\s;]+)\s*", requirement)
@@ -146,7 +151,8 @@ def _pip_download(platform: str, pins: dict[str, str], folder: Path) -> None:
     ]
     result = subprocess.run(command, capture_output=True, text=True)
     if result.returncode != 0:
-        detail = "\n".join(result.stderr.strip().splitlines()[-5:])
+        lines = result.stderr.strip().splitlines()
+        detail = "\n".join([line for line in lines if line.startswith("ERROR")] or lines[-5:])
         raise ExtensionBuildError(f"pip download failed for {platform} ({', '.join(pins)}):\n{detail}")
 
 

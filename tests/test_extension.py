@@ -188,8 +188,10 @@ RESTART_SCRIPT = f'''
     import bpy, addon_utils
 
     cmu_dir = sys.argv[1]
+    # The bpy module starts on factory preferences; loading the saved ones is Blender's restart.
+    step("read_userpref", lambda: sorted(bpy.ops.wm.read_userpref()))
     addons = bpy.context.preferences.addons
-    step("enabled_at_startup", lambda: {MODULE!r} in addons)
+    step("enabled_after_restart", lambda: {MODULE!r} in addons)
     step("wheel_modules", lambda: {{name: importlib.import_module(name).__file__ for name in ("hid", "OpenEXR")}})
 
     def cycle():
@@ -251,7 +253,8 @@ def test_zip_installs_into_the_isolated_user_folder(installed, user_dir):
 @pytest.mark.slow
 @pytest.mark.blender
 def test_bundled_wheels_import_from_the_extension_site_packages(restarted, user_dir):
-    assert restarted.value("enabled_at_startup"), restarted.output_tail()
+    assert restarted.value("read_userpref") == ["FINISHED"]
+    assert restarted.value("enabled_after_restart"), restarted.output_tail()
     local = user_dir / "extensions" / ".local"
     for name, module_file in restarted.value("wheel_modules").items():
         assert under(module_file, local), f"{name} imported from {module_file}, not {local}"
@@ -267,9 +270,8 @@ def test_extension_unregisters_and_registers_again(restarted):
 
 @pytest.mark.slow
 @pytest.mark.blender
-def test_import_operator_runs_from_the_installed_copy(restarted):
-    if not (CMU_DIR / "06_02.bvh").is_file():
-        pytest.skip(f"CMU sample data not found at {CMU_DIR}")
+def test_import_operator_runs_from_the_installed_copy(restarted, cmu):
+    assert cmu == CMU_DIR  # The subprocess was given CMU_DIR; conftest fails when it is missing.
     imported = restarted.value("import_clips")
     assert imported["result"] == ["FINISHED"], restarted.output_tail()
     assert imported["armatures"], imported
