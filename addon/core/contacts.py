@@ -1,0 +1,154 @@
+"""Per-frame contacts of the five contact bones: left foot, right foot, left hand, right hand, ball.
+
+Without collision geometry (lmp.md section 1): a foot is in contact when its end is near the
+floor and slow; a hand when the ball centre is within ball radius + margin of the palm; the ball
+when its centre is within radius + margin of the floor. The floor is estimated per clip from the
+feet. User overrides (force on / off over a frame range) are applied last, so they survive every
+recomputation.
+"""
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+
+import numpy as np
+
+from . import quat
+from .ball import BALL_RADIUS_M
+from .clip import Clip
+from .errors import CourtsideError
+from .roles import missing_roles
+
+CONTACT_BONES = ("left_foot", "right_foot", "left_hand", "right_hand", "ball")
+FLOOR_PERCENTILE = 2.0
+
+
+@dataclass
+class ContactSettings:
+    """Thresholds; defaults follow the reference code (sphere radius 0.075 m, 1 m/s, 0.1 m palm)."""
+
+    foot_height: float = 0.075  # metres above the floor, for the foot end
+    foot_speed: float = 1.0  # m/s
+    hand_offset: float = 0.1  # palm centre along the hand bone, metres
+    hand_margin: float = 0.05  # ball surface to palm, metres
+    ball_radius: float = BALL_RADIUS_M
+    ball_margin: float = 0.03  # ball surface to floor, metres
+
+    def to_json(self) -> dict:
+        return asdict(self)
+
+    @classmethod
+    def from_json(cls, data: dict | None) -> "ContactSettings":
+        known = {k: float(v) for k, v in (data or {}).items() if k in cls.__dataclass_fields__}
+        return cls(**known)
+
+
+@dataclass
+class BodyPoints:
+    """World points the contacts are measured at, (F, 2, 3) each: [left, right]."""
+
+    feet: np.ndarray
+    palms: np.ndarray
+    palm_velocity: np.ndarray
+    root: np.ndarray  # (F, 3) hips
+    floor: float
+
+
+def _first_child_direction(clip: Clip, joint: int) -> np.ndarray:
+    """Rest direction (joint-local, since rest rotations are identity) towards the fingers."""
+    sk = clip.skeleton
+    stack = list(sk.children(joint))
+    while stack:
+        child = stack.pop(0)
+        if np.linalg.norm(sk.offsets[child]) > 1e-6:
+            return sk.offsets[child] / np.linalg.norm(sk.offsets[child])
+        stack.extend(sk.children(child))
+    tail = sk.tails[joint]
+    if not np.isnan(tail[0]) and np.linalg.norm(tail) > 1e-6:
+        return tail / np.linalg.norm(tail)
+    parent_dir = sk.offsets[joint]
+    return parent_dir / max(np.linalg.norm(parent_dir), 1e-9)
+
+
+def body_points(clip: Clip, settings: ContactSettings = ContactSettings()) -> BodyPoints:
+    missing = missing_roles(clip.roles)
+    if missing:
+        raise CourtsideError(f"bone roles missing: {', '.join(missing)} (set them in the clip's roles)",
+                             clip.source)
+    g_rot, g_pos = clip.world()
+    sk = clip.skeleton
+    feet, palms = [], []
+    for side in ("left", "right"):
+        toe = clip.roles.get(f"{side}_toe") or clip.roles[f"{side}_foot"]
+        j = sk.index(toe)
+        tail = sk.tails[j]
+        if np.isnan(tail[0]):  # no End Site: the toe (or foot) joint itself
+            feet.append(g_pos[:, j])
+        else:
+            feet.append(g_pos[:, j] + quat.rotate(g_rot[:, j], tail))
+        h = sk.index(clip.roles[f"{side}_hand"])
+        palms.append(g_pos[:, h] + settings.hand_offset * quat.rotate(g_rot[:, h], _first_child_direction(clip, h)))
+    feet = np.stack(feet, axis=1)
+    palms = np.stack(palms, axis=1)
+    lowest = np.minimum(feet[..., 2].min(axis=1), g_pos[:, [sk.index(clip.roles["left_foot"]),
+                                                             sk.index(clip.roles["right_foot"])], 2].min(axis=1))
+    floor = float(np.percentile(lowest, FLOOR_PERCENTILE))
+    return BodyPoints(feet=feet, palms=palms, palm_velocity=np.gradient(palms, axis=0) * clip.fps,
+                      root=g_pos[:, sk.index(clip.roles["hips"])], floor=floor)
+
+
+def foot_contacts(points: BodyPoints, fps: float, settings: ContactSettings = ContactSettings()) -> np.ndarray:
+    """(F, 2) bool: foot end below floor + height threshold and slower than the speed threshold."""
+    speed = np.linalg.norm(np.gradient(points.feet, axis=0), axis=-1) * fps
+    height = points.feet[..., 2] - points.floor
+    return (height < settings.foot_height) & (speed < settings.foot_speed)
+
+
+def ball_contacts(points: BodyPoints, ball: np.ndarray, settings: ContactSettings = ContactSettings(),
+                  source="") -> np.ndarray:
+    """(F, 3) bool: left hand, right hand, ball-floor contact from a ball track."""
+    bad = np.isnan(ball).any(axis=-1)
+    if bad.any():
+        start, end = _first_run(bad)
+        raise CourtsideError(f"ball track has no position (NaN) at frames {start}-{end}; solve or edit the "
+                             "ball there first", source)
+    gap = np.linalg.norm(points.palms - ball[:, None], axis=-1) - settings.ball_radius
+    hands = gap < settings.hand_margin
+    floor = (ball[:, 2] - points.floor) < settings.ball_radius + settings.ball_margin
+    return np.concatenate([hands, floor[:, None]], axis=1)
+
+
+def _first_run(mask: np.ndarray) -> tuple[int, int]:
+    start = int(np.argmax(mask))
+    rest = mask[start:]
+    end = start + (int(np.argmin(rest)) if not rest.all() else len(rest)) - 1
+    return start, end
+
+
+def apply_overrides(contacts: np.ndarray, overrides: list[dict], source="") -> np.ndarray:
+    """Force contact on or off over frame ranges: [{"bone": "left_foot", "start": 10, "end": 20, "value": 1}]."""
+    out = contacts.copy()
+    for i, o in enumerate(overrides or []):
+        try:
+            bone = CONTACT_BONES.index(o["bone"])
+            start, end, value = int(o["start"]), int(o["end"]), bool(o["value"])
+        except (KeyError, ValueError, TypeError):
+            raise CourtsideError(f"contact override {i} needs bone (one of {', '.join(CONTACT_BONES)}), "
+                                 "start, end and value", source) from None
+        if not 0 <= start <= end:
+            raise CourtsideError(f"contact override {i}: start {start} and end {end} are not a frame range", source)
+        out[start:end + 1, bone] = value
+    return out
+
+
+def intervals(mask: np.ndarray) -> list[list[int]]:
+    """Runs of True as inclusive [start, end] frame pairs (compact, readable in a sidecar)."""
+    padded = np.concatenate([[False], mask.astype(bool), [False]])
+    edges = np.flatnonzero(np.diff(padded.astype(np.int8)))
+    return [[int(s), int(e) - 1] for s, e in zip(edges[::2], edges[1::2])]
+
+
+def from_intervals(runs, frames: int) -> np.ndarray:
+    mask = np.zeros(frames, dtype=bool)
+    for start, end in runs:
+        mask[max(start, 0):min(end, frames - 1) + 1] = True
+    return mask

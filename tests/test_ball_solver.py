@@ -1,0 +1,86 @@
+"""Ball reconstruction on CMU clips: ballistic flights, hand contact, floor, unsolved ranges."""
+import numpy as np
+import pytest
+
+from addon.core.ballsolve import BallSettings, solve_ball
+from addon.core.contacts import body_points
+from addon.core.library import load_clip
+
+DRIBBLE_CLIPS = ["06_02", "06_06", "06_08", "06_12", "06_14", "06_15"]
+
+
+@pytest.fixture(scope="module")
+def solved(cmu):
+    out = {}
+    for name in DRIBBLE_CLIPS + ["06_01"]:
+        clip = load_clip(cmu / f"{name}.bvh")
+        points = body_points(clip)
+        out[name] = (clip, points, solve_ball(points, clip.fps))
+    return out
+
+
+def flight_segments(sol, fps):
+    """Frame ranges between bounces of every flight (each must be one gravity parabola)."""
+    for release, end, *bounces in sol.flights:
+        cuts = [release + 1] + [int(np.ceil(b)) for b in bounces] + [end]
+        for lo, hi in zip(cuts, cuts[1:]):
+            # A bounce frame may hold the floor-clamped value; keep strictly inside each arc.
+            frames = np.arange(lo + 1, hi - 1)
+            if len(frames) >= 4:
+                yield frames
+
+
+@pytest.mark.parametrize("name", DRIBBLE_CLIPS)
+def test_flights_are_gravity_parabolas(solved, name):
+    clip, points, sol = solved[name]
+    g = BallSettings().gravity
+    assert sol.flights, "no flight found"
+    worst = 0.0
+    for frames in flight_segments(sol, clip.fps):
+        t = frames / clip.fps
+        z = sol.positions[frames, 2] + 0.5 * g * t ** 2  # remove gravity: must be linear in t
+        coef = np.polyfit(t, z, 1)
+        worst = max(worst, np.abs(np.polyval(coef, t) - z).max())
+        for axis in (0, 1):  # horizontal motion: constant velocity
+            c = np.polyfit(t, sol.positions[frames, axis], 1)
+            worst = max(worst, np.abs(np.polyval(c, t) - sol.positions[frames, axis]).max())
+    assert worst < 0.01, f"ballistic residual {worst * 100:.2f} cm"
+
+
+@pytest.mark.parametrize("name", DRIBBLE_CLIPS)
+def test_ball_touches_the_hand_at_contact_and_stays_above_floor(solved, name):
+    clip, points, sol = solved[name]
+    r = BallSettings().radius
+    gap = np.linalg.norm(points.palms - sol.positions[:, None], axis=-1) - r  # (F, 2)
+    one = sol.holder >= 0
+    held_by = np.where(sol.holder == 2, np.minimum(gap[:, 0], gap[:, 1]), gap[np.arange(clip.frames),
+                                                                                 np.clip(sol.holder, 0, 1)])
+    assert one.sum() > 0.2 * clip.frames
+    assert np.abs(held_by[one]).max() < 0.02
+    for _, kind, _ in sol.events:
+        assert kind in ("catch", "release", "hold", "shot")
+    known = ~np.isnan(sol.positions[:, 2])
+    assert (sol.positions[known, 2] >= points.floor + r - 1e-9).all()
+
+
+def test_dribbles_on_06_02_match_the_hand_strokes(solved):
+    clip, points, sol = solved["06_02"]
+    releases = [f for f, kind, hand in sol.events if kind == "release"]
+    assert len(releases) == 5 and all(hand == "right" for _, kind, hand in sol.events if kind == "release")
+    assert sol.unsolved == []
+    bounces = [b for _, _, *bs in sol.flights for b in bs]
+    assert len(bounces) >= 5
+
+
+def test_shot_on_06_14_leaves_high(solved):
+    clip, points, sol = solved["06_14"]
+    shots = [f for f, kind, _ in sol.events if kind == "shot"]
+    assert len(shots) == 1
+    after = sol.positions[shots[0]:shots[0] + int(0.5 * clip.fps), 2]
+    assert after.max() > 2.5  # on its way to a rim at 3.05 m
+
+
+def test_walk_without_ball_is_reported_unsolved(solved):
+    clip, _, sol = solved["06_01"]
+    assert sol.unsolved == [[0, clip.frames - 1]]
+    assert np.isnan(sol.positions).all() and sol.solved_fraction == 0.0
