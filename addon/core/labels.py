@@ -75,9 +75,8 @@ def auto_labels(root: np.ndarray, ball: np.ndarray | None, hand_contacts: np.nda
         after = min(end + 1, frames - 1)
         if known[after] and ball[after, 2] - floor >= SHOOT_HEIGHT and vz[after] >= SHOOT_RISE:
             shoot[max(0, end - int(SHOOT_WINDOW_S * fps)):end + 1] = True
-    dribble &= ~shoot
-    values[:, 2] = dribble
-    values[:, 3] = hold & ~shoot
+    values[:, 2] = dribble  # labels overlap as in the reference: a gather is hold and shoot at once
+    values[:, 3] = hold
     values[:, 4] = shoot
     return values
 
