@@ -60,7 +60,7 @@ def test_ball_touches_the_hand_at_contact_and_stays_above_floor(solved, name):
     for _, kind, _ in sol.events:
         assert kind in ("catch", "release", "hold", "shot")
     known = ~np.isnan(sol.positions[:, 2])
-    assert (sol.positions[known, 2] >= points.floor + r - 1e-9).all()
+    assert (points.height(sol.positions[known]) >= r - 1e-9).all()
 
 
 def test_dribbles_on_06_02_match_the_hand_strokes(solved):

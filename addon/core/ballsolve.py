@@ -85,13 +85,12 @@ class _Solver:
         self.fps = fps
         self.s = settings
         self.frames = len(points.palms)
-        self.floor_z = points.floor + settings.radius  # ball centre height when touching the floor
         self.pos = np.full((self.frames, 3), np.nan)
         self.holder = np.full(self.frames, -2, dtype=np.int64)
         self.sol = BallSolution(self.pos, self.holder)
         sigma = 0.02 * fps
         self.vel = _smooth(points.palm_velocity, sigma)  # (F, 2, 3)
-        self.height = points.palms[..., 2] - points.floor  # (F, 2)
+        self.height = points.height(points.palms)  # (F, 2)
 
     # ---- where the ball is while a hand (or both) has it ----
     def hand_ball(self, hand: int, frames) -> np.ndarray:
@@ -153,16 +152,15 @@ class _Solver:
             return None
         T = (cands - release) / self.fps
         targets = target_fn(cands)  # (C, 3)
-        a = start_pos[2] - self.floor_z
-        c = targets[:, 2] - self.floor_z
-        if a < 0:
-            return None
+        floor_z = self.bounce_height(start_pos, targets)  # (C,) ball centre at the bounce
+        a = start_pos[2] - floor_z
+        c = targets[:, 2] - floor_z
         grid = np.linspace(1e-3, 1 - 1e-3, 200)[None] * T[:, None]  # (C, G) candidate fall times
         t2 = T[:, None] - grid
-        u = e * (g * grid / 2 + a / grid)
+        u = e * (g * grid / 2 + a[:, None] / grid)
         f = u * t2 - g * t2 ** 2 / 2 - c[:, None]
         sign_change = (f[:, :-1] > 0) & (f[:, 1:] <= 0)
-        ok = sign_change.any(axis=1) & (c >= 0)
+        ok = sign_change.any(axis=1) & (c >= 0) & (a >= 0)
         if not ok.any():
             return None
         k = np.argmax(sign_change, axis=1)
@@ -180,19 +178,29 @@ class _Solver:
         best = int(np.argmin(cost))
         if not np.isfinite(cost[best]):
             return None
-        return int(cands[best]), float(vz0[best]), float(t1[best]), v_xy[best]
+        return int(cands[best]), float(vz0[best]), float(t1[best]), v_xy[best], float(floor_z[best])
 
-    def write_flight(self, release: int, catch: int, start_pos, vz0: float, t1: float, v_xy):
+    def bounce_height(self, start_pos, targets) -> np.ndarray:
+        """Ball-centre height at a floor bounce halfway between start and target (floor may tilt)."""
+        mid = 0.5 * (np.asarray(start_pos)[None, :2] + np.atleast_2d(targets)[:, :2])
+        return self.p.floor_at(mid) + self.s.radius
+
+    def clamp_to_floor(self, frames):
+        lowest = self.p.floor_at(self.pos[frames]) + self.s.radius
+        self.pos[frames, 2] = np.maximum(self.pos[frames, 2], lowest)
+
+    def write_flight(self, release: int, catch: int, start_pos, vz0: float, t1: float, v_xy, floor_z: float):
         g, e = self.s.gravity, self.s.restitution
         frames = np.arange(release + 1, catch)
         tau = (frames - release) / self.fps
-        a = start_pos[2] - self.floor_z
+        a = start_pos[2] - floor_z
         u = e * (g * t1 / 2 + a / t1)
         down = start_pos[2] + vz0 * tau - g * tau ** 2 / 2
-        up = self.floor_z + u * (tau - t1) - g * (tau - t1) ** 2 / 2
+        up = floor_z + u * (tau - t1) - g * (tau - t1) ** 2 / 2
         z = np.where(tau <= t1, down, up)
         self.pos[frames, :2] = start_pos[:2] + v_xy * tau[:, None]
-        self.pos[frames, 2] = np.maximum(z, self.floor_z)
+        self.pos[frames, 2] = z
+        self.clamp_to_floor(frames)
         self.holder[frames] = -1
         self.sol.flights.append((release, catch, release + t1 * self.fps))
 
@@ -204,11 +212,14 @@ class _Solver:
             return
         z0, vz, t0 = start_pos[2], float(velocity[2]), 0.0
         times = (frames - release) / self.fps
+        xy = start_pos[:2] + np.asarray(velocity[:2]) * times[:, None]
         z = np.empty_like(times)
         bounces = []
         remaining = np.ones(len(times), dtype=bool)
         while remaining.any():
-            a = z0 - self.floor_z
+            # The floor under where this arc comes down (one refinement is plenty for a floor tilt).
+            floor_z = self.p.floor_at(start_pos[:2] + np.asarray(velocity[:2]) * t0) + self.s.radius
+            a = z0 - floor_z
             disc = vz ** 2 + 2 * g * max(a, 0.0)
             t_hit = (vz + np.sqrt(disc)) / g  # time to reach the floor from this segment's start
             seg = remaining & (times - t0 <= t_hit)
@@ -217,13 +228,14 @@ class _Solver:
             remaining &= ~seg
             v_hit = vz - g * t_hit
             t0 += t_hit
-            z0, vz = self.floor_z, -e * v_hit
+            z0, vz = floor_z, -e * v_hit
             bounces.append(release + t0 * self.fps)
             if vz < 0.3:  # too slow to bounce again: it rolls
-                z[remaining] = self.floor_z
+                z[remaining] = -np.inf  # rolling: clamped onto the floor below
                 break
-        self.pos[frames, :2] = start_pos[:2] + np.asarray(velocity[:2]) * times[:, None]
-        self.pos[frames, 2] = np.maximum(z, self.floor_z)
+        self.pos[frames, :2] = xy
+        self.pos[frames, 2] = z
+        self.clamp_to_floor(frames)
         self.holder[frames] = -1
         self.sol.flights.append((release, end + 1, *bounces[:-1]))
 
@@ -232,7 +244,7 @@ class _Solver:
         g = self.s.gravity
         theta = np.radians(SHOT_ANGLE_DEG)
         d, rim = SHOT_TARGET
-        rise = rim - (start_pos[2] - self.p.floor)
+        rise = rim - float(self.p.height(np.asarray(start_pos)))
         denom = 2 * np.cos(theta) ** 2 * (d * np.tan(theta) - rise)
         speed = np.sqrt(g * d ** 2 / denom) if denom > 0 else 7.0
         facing = _facing(self.p)[frame]
@@ -285,8 +297,8 @@ def solve_ball(points: BodyPoints, fps: float, settings: BallSettings = BallSett
                 sol.unsolved.append([release + 1, end])
                 prev = None
                 continue
-            start, vz0, t1, v_xy = found
-            sv.write_flight(release, start, prev[2], vz0, t1, v_xy)
+            start, vz0, t1, v_xy, floor_z = found
+            sv.write_flight(release, start, prev[2], vz0, t1, v_xy, floor_z)
             sol.events.append((start, "catch", "both" if kind == "hold" else ("left", "right")[extra]))
         frames = np.arange(start, end + 1)
         if kind == "hand":

@@ -50,7 +50,52 @@ class BodyPoints:
     palms: np.ndarray
     palm_velocity: np.ndarray
     root: np.ndarray  # (F, 3) hips
-    floor: float
+    floor_plane: np.ndarray  # (a, b, c): the floor is z = a x + b y + c
+
+    def floor_at(self, points: np.ndarray) -> np.ndarray:
+        """Floor height under points (..., 2 or 3)."""
+        a, b, c = self.floor_plane
+        return a * points[..., 0] + b * points[..., 1] + c
+
+    def height(self, points: np.ndarray) -> np.ndarray:
+        """Height of points (..., 3) above the floor."""
+        return points[..., 2] - self.floor_at(points)
+
+    @property
+    def floor(self) -> float:
+        """Floor height under the average root position (for display)."""
+        return float(self.floor_at(self.root.mean(axis=0)))
+
+
+def fit_floor(feet: np.ndarray, fps: float) -> np.ndarray:
+    """Floor plane (a, b, c) through the planted feet.
+
+    Capture volumes are often calibrated slightly tilted (CMU 06_02 climbs 8 cm over its walk), so
+    a level floor at one height would miss contacts at one end. The plane is fitted to the lower
+    foot of each frame where it is slow, dropping points well above it (lifted feet) and refitting;
+    with little horizontal travel it is level.
+    """
+    low = np.argmin(feet[..., 2], axis=1)
+    pts = feet[np.arange(len(feet)), low]
+    speed = np.linalg.norm(np.gradient(feet, axis=0), axis=-1)[np.arange(len(feet)), low] * fps
+    cand = pts[speed < 0.5] if np.sum(speed < 0.5) >= 10 else pts
+    level = np.array([0.0, 0.0, float(np.percentile(cand[:, 2], FLOOR_PERCENTILE))])
+    span = np.ptp(cand[:, :2], axis=0).max() if len(cand) else 0.0
+    if span < 1.0:
+        return level
+    keep = np.ones(len(cand), dtype=bool)
+    plane = level
+    for _ in range(4):
+        A = np.column_stack([cand[keep, 0], cand[keep, 1], np.ones(keep.sum())])
+        plane = np.linalg.lstsq(A, cand[keep, 2], rcond=None)[0]
+        resid = cand[:, 2] - (cand[:, :2] @ plane[:2] + plane[2])
+        keep = resid < 0.02
+        if keep.sum() < 10:
+            return level
+    # The plane should sit under the feet: lower it to the low percentile of the residuals.
+    resid = cand[:, 2] - (cand[:, :2] @ plane[:2] + plane[2])
+    plane[2] += float(np.percentile(resid, FLOOR_PERCENTILE))
+    return plane if np.hypot(plane[0], plane[1]) < 0.1 else level  # steeper than ~6 degrees: not a floor
 
 
 def _first_child_direction(clip: Clip, joint: int) -> np.ndarray:
@@ -89,17 +134,14 @@ def body_points(clip: Clip, settings: ContactSettings = ContactSettings()) -> Bo
         palms.append(g_pos[:, h] + settings.hand_offset * quat.rotate(g_rot[:, h], _first_child_direction(clip, h)))
     feet = np.stack(feet, axis=1)
     palms = np.stack(palms, axis=1)
-    lowest = np.minimum(feet[..., 2].min(axis=1), g_pos[:, [sk.index(clip.roles["left_foot"]),
-                                                             sk.index(clip.roles["right_foot"])], 2].min(axis=1))
-    floor = float(np.percentile(lowest, FLOOR_PERCENTILE))
     return BodyPoints(feet=feet, palms=palms, palm_velocity=np.gradient(palms, axis=0) * clip.fps,
-                      root=g_pos[:, sk.index(clip.roles["hips"])], floor=floor)
+                      root=g_pos[:, sk.index(clip.roles["hips"])], floor_plane=fit_floor(feet, clip.fps))
 
 
 def foot_contacts(points: BodyPoints, fps: float, settings: ContactSettings = ContactSettings()) -> np.ndarray:
     """(F, 2) bool: foot end below floor + height threshold and slower than the speed threshold."""
     speed = np.linalg.norm(np.gradient(points.feet, axis=0), axis=-1) * fps
-    height = points.feet[..., 2] - points.floor
+    height = points.height(points.feet)
     return (height < settings.foot_height) & (speed < settings.foot_speed)
 
 
@@ -113,7 +155,7 @@ def ball_contacts(points: BodyPoints, ball: np.ndarray, settings: ContactSetting
                              "ball there first", source)
     gap = np.linalg.norm(points.palms - ball[:, None], axis=-1) - settings.ball_radius
     hands = gap < settings.hand_margin
-    floor = (ball[:, 2] - points.floor) < settings.ball_radius + settings.ball_margin
+    floor = points.height(ball) < settings.ball_radius + settings.ball_margin
     return np.concatenate([hands, floor[:, None]], axis=1)
 
 

@@ -47,13 +47,15 @@ def _fill_short_gaps(mask: np.ndarray, max_gap: int) -> np.ndarray:
 
 
 def auto_labels(root: np.ndarray, ball: np.ndarray | None, hand_contacts: np.ndarray, fps: float,
-                floor: float = 0.0) -> np.ndarray:
+                floor=0.0) -> np.ndarray:
     """(F, 5) soft label values in [0, 1] in LABELS order.
 
     root: (F, 3) hips (or root) positions; ball: (F, 3) or None (no ball: no dribble/hold/shoot);
-    hand_contacts: (F, 2) bool, left and right hand on the ball.
+    hand_contacts: (F, 2) bool, left and right hand on the ball; floor: height of the floor under
+    the ball, a number or (F,) per frame.
     """
     frames = len(root)
+    floor = np.broadcast_to(np.asarray(floor, dtype=float), (frames,))
     speed = np.linalg.norm(np.gradient(root[:, :2], axis=0), axis=-1) * fps
     move = _box_smooth(_smoothstep(np.minimum(speed, MOVE_SPEED) / MOVE_SPEED), int(round(fps)))  # 30 f at 30 Hz
     values = np.zeros((frames, len(LABELS)))
@@ -73,7 +75,7 @@ def auto_labels(root: np.ndarray, ball: np.ndarray | None, hand_contacts: np.nda
     vz = np.gradient(np.where(known, ball[:, 2], np.nan)) * fps
     for _, end in intervals(in_hand):
         after = min(end + 1, frames - 1)
-        if known[after] and ball[after, 2] - floor >= SHOOT_HEIGHT and vz[after] >= SHOOT_RISE:
+        if known[after] and ball[after, 2] - floor[after] >= SHOOT_HEIGHT and vz[after] >= SHOOT_RISE:
             shoot[max(0, end - int(SHOOT_WINDOW_S * fps)):end + 1] = True
     values[:, 2] = dribble  # labels overlap as in the reference: a gather is hold and shoot at once
     values[:, 3] = hold

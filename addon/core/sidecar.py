@@ -97,3 +97,16 @@ def write_atomic(path, text: str) -> None:
 def write_sidecar(path, data: dict) -> None:
     data = {**data, "format": FORMAT, "version": VERSION}
     write_atomic(path, json.dumps(data, indent=2, sort_keys=False) + "\n")
+
+
+def folder_is_writable(folder) -> bool:
+    """Writable for this user and not marked read-only for everyone.
+
+    Root may write anywhere, but a folder without write bits (shared, read-only data such as the
+    CMU set) is treated as read-only by intent: Courtside never drops files into it.
+    """
+    folder = Path(folder)
+    try:
+        return os.access(folder, os.W_OK) and bool(folder.stat().st_mode & 0o222)
+    except OSError:
+        return False
