@@ -1,0 +1,29 @@
+"""The Blender side of Courtside: the only package that imports bpy.
+
+Each module lists its classes in `classes`; they register in this order and unregister in reverse.
+"""
+from __future__ import annotations
+
+import bpy
+
+from . import ops_import, panels, prefs, props, ui_list
+
+_MODULES = (prefs, props, ops_import, ui_list, panels)
+
+
+def _classes():
+    return [cls for module in _MODULES for cls in module.classes]
+
+
+def register():
+    for cls in _classes():
+        bpy.utils.register_class(cls)
+    props.register_properties()
+    bpy.types.TOPBAR_MT_file_import.append(ops_import.menu_import)
+
+
+def unregister():
+    bpy.types.TOPBAR_MT_file_import.remove(ops_import.menu_import)
+    props.unregister_properties()
+    for cls in reversed(_classes()):
+        bpy.utils.unregister_class(cls)
