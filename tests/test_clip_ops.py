@@ -5,7 +5,7 @@ import pytest
 from addon.core import quat
 from addon.core.bvh import format_bvh, read_bvh
 from addon.core.clip import clip_from_bvh
-from addon.core.library import load_clip, prepare_clip
+from addon.core.library import load_clip
 from addon.core.mirror import mirror_clip
 from addon.core.retime import frame_shift_variants, resample
 from addon.core.tpose import detect_tpose

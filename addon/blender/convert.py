@@ -1,10 +1,10 @@
 """Core Clip <-> Blender armature + Action.
 
 A Blender bone has a rest matrix M_j = (R_j, h_j) in armature space, and its pose is
-P_parent @ M_parent^-1 @ M_j @ B_j, B_j being the keyed location / quaternion. `pose_basis` solves
-for B_j from the clip's local rotations and translations; `clip_from_armature` goes the other way,
-from sampled pose matrices. Both are numpy on whole clips; Blender is touched only to read rest
-matrices, to sample poses and to write F-curves in bulk.
+P_parent @ M_parent^-1 @ M_j @ B_j, B_j being the keyed location / quaternion. `core.bonespace.
+pose_basis` solves for B_j from the clip's local rotations and translations; `clip_from_armature`
+goes the other way, from sampled pose matrices. The maths is numpy in core; Blender is touched only
+to read rest matrices, to sample poses and to write F-curves in bulk.
 """
 from __future__ import annotations
 
@@ -18,7 +18,8 @@ import numpy as np
 from ..core import quat
 from ..core.clip import Clip, snap_fps
 from ..core.errors import CourtsideError
-from ..core.skeleton import Skeleton
+from ..core.bonespace import pose_basis
+from ..core.skeleton import Skeleton, local_from_world
 from . import anim
 
 SIGNATURE_KEY = "courtside_signature"
@@ -142,30 +143,6 @@ def _object_transform(obj):
 
 # -- Clip -> Action ------------------------------------------------------------------------------
 
-def pose_basis(parents, rotations, translations, rest_rot, rest_head, world=(quat.identity(), 1.0, np.zeros(3))):
-    """Bone-local pose (quaternions (F, J, 4), locations (F, J, 3)) that reproduces a clip's local
-    `rotations` and `translations` on bones with rest (rest_rot, rest_head) in armature space, the
-    armature object's transform being `world` = (rotation, uniform scale, translation).
-
-    With S_j = world rotation @ R_j (bone j's rest orientation in the world) the parent's pose
-    cancels out, so no forward kinematics is needed:
-        rotation B_j = S_j^-1 L_j S_j
-        location b_j = S_j^-1 t_j / scale - R_j^-1 (h_j - h_parent)     (roots: t_j - world translation, h_j)
-    For an armature built from the clip (world identity, h_j - h_parent = offset_j) this is
-    B = R^T L R and b = R^T (t - offset).
-    """
-    w_rot, w_scale, w_loc = world
-    parents = np.asarray(parents)
-    is_root = parents < 0
-    rest_offsets = rest_head - np.where(is_root[:, None], 0.0, rest_head[np.maximum(parents, 0)])
-    frame = quat.multiply(w_rot, rest_rot)  # S_j
-    frame_inv = quat.conjugate(frame)
-    basis_rot = quat.make_continuous(quat.normalize(quat.multiply(quat.multiply(frame_inv, rotations), frame)))
-    local_t = np.where(is_root[:, None], translations - w_loc, translations)
-    basis_loc = quat.rotate(frame_inv, local_t) / w_scale - quat.rotate(quat.conjugate(rest_rot), rest_offsets)
-    return basis_rot, basis_loc
-
-
 def write_clip_action(clip: Clip, obj, name: str):
     """A new Action named `name` that poses `obj` like `clip`, frame f of the clip at frame f + 1."""
     names = clip.skeleton.names
@@ -229,22 +206,9 @@ def clip_from_armature(scene, obj, frames: range, fps: float, name: str, source:
         scene.frame_set(current)
     g_pos = sampled[..., :3, 3]
     g_rot = quat.multiply(_rotation_quats(sampled), quat.conjugate(_rotation_quats(rest)))
-    rotations, translations = _local_from_world(skeleton.parents, g_rot, g_pos)
+    rotations, translations = local_from_world(skeleton.parents, g_rot, g_pos)
     return Clip(name=name, skeleton=skeleton, rotations=quat.make_continuous(rotations),
                 translations=translations, fps=snap_fps(fps), source=source, unit_scale=1.0, unit_name="m")
-
-
-def _local_from_world(parents, g_rot, g_pos):
-    """Local rotations and translations from world ones (inverse of forward kinematics)."""
-    parents = np.asarray(parents)
-    is_root = parents < 0
-    par = np.where(is_root, 0, parents)
-    parent_inv = quat.conjugate(g_rot[:, par])
-    rotations = quat.multiply(parent_inv, g_rot)
-    translations = quat.rotate(parent_inv, g_pos - g_pos[:, par])
-    rotations[:, is_root] = g_rot[:, is_root]
-    translations[:, is_root] = g_pos[:, is_root]
-    return rotations, translations
 
 
 def _importer_problem(error: RuntimeError) -> str:

@@ -6,7 +6,6 @@ cancel, rolls back to the state before the job: no new objects, armatures, Actio
 """
 from __future__ import annotations
 
-import os
 import time
 import traceback
 from dataclasses import dataclass
@@ -17,19 +16,13 @@ import bpy
 from ..core.clip import Clip
 from ..core.errors import CourtsideError
 from ..core.library import load_clip, prepare_clip, summarize
-from ..core.sidecar import new_sidecar, read_sidecar, sidecar_path, write_sidecar
+from ..core.sidecar import folder_is_writable, new_sidecar, read_sidecar, sidecar_path, write_sidecar
 from . import anim, convert
 
-MOCAP_SUFFIXES = (".bvh", ".fbx")
 
 # ID collections an import may add to (FBX files can bring meshes, materials, images, ...).
 _ID_COLLECTIONS = ("objects", "armatures", "actions", "meshes", "materials", "images", "textures",
                    "node_groups", "cameras", "lights", "collections", "curves", "shape_keys")
-
-
-def mocap_in_folder(folder) -> list[Path]:
-    """The .bvh and .fbx files directly in `folder`, sorted."""
-    return sorted(p for p in Path(folder).iterdir() if p.suffix.lower() in MOCAP_SUFFIXES and p.is_file())
 
 
 class DataSnapshot:
@@ -248,12 +241,3 @@ class ImportJob:
                 unwritable[target.parent] = error.problem
         for folder, problem in unwritable.items():
             self.warnings.append(f"{folder}: sidecars not written ({problem})")
-
-
-def folder_is_writable(folder: Path) -> bool:
-    """Writable for this user, and not marked read-only for everyone (root may write anywhere, but a
-    folder without write bits, like shared mocap, is meant to stay untouched)."""
-    try:
-        return os.access(folder, os.W_OK) and bool(folder.stat().st_mode & 0o222)
-    except OSError:
-        return False

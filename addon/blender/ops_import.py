@@ -12,7 +12,8 @@ import bpy
 
 from ..core.errors import CourtsideError
 from . import prefs
-from .import_job import ImportJob, mocap_in_folder
+from ..core.library import BLENDER_MOCAP_EXTENSIONS, find_mocap
+from .import_job import ImportJob
 
 # The last job the operator ran (finished, failed or cancelled): its summaries and warnings, for
 # callers of bpy.ops that need more than {'FINISHED'} (the command line prints its table from it).
@@ -59,9 +60,9 @@ class COURTSIDE_OT_import_clips(bpy.types.Operator):
             return [Path(directory, name) for name in names]
         if self.filepath:
             path = Path(bpy.path.abspath(self.filepath))
-            return mocap_in_folder(path) if path.is_dir() else [path]
+            return find_mocap([path], BLENDER_MOCAP_EXTENSIONS)
         if directory and Path(directory).is_dir():
-            return mocap_in_folder(directory)
+            return find_mocap([directory], BLENDER_MOCAP_EXTENSIONS)
         return []
 
     def invoke(self, context, event):

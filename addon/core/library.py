@@ -17,15 +17,16 @@ from .errors import CourtsideError
 from .sidecar import read_sidecar, sidecar_path
 from .tpose import detect_tpose, remove_frame
 
-MOCAP_EXTENSIONS = (".bvh",)  # FBX goes through Blender's importer (addon/blender)
+MOCAP_EXTENSIONS = (".bvh",)  # what core reads; FBX goes through Blender's importer (addon/blender)
+BLENDER_MOCAP_EXTENSIONS = (".bvh", ".fbx")
 
 
-def find_mocap(paths) -> list[Path]:
+def find_mocap(paths, extensions=MOCAP_EXTENSIONS) -> list[Path]:
     """Mocap files among `paths` (files, or folders searched one level deep), sorted, unique."""
     found = []
     for p in map(Path, paths):
         if p.is_dir():
-            found += [c for c in sorted(p.iterdir()) if c.suffix.lower() in MOCAP_EXTENSIONS and c.is_file()]
+            found += [c for c in sorted(p.iterdir()) if c.suffix.lower() in extensions and c.is_file()]
         else:
             found.append(p)
     seen, unique = set(), []

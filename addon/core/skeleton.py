@@ -97,3 +97,16 @@ def forward_kinematics(parents: np.ndarray, rotations: np.ndarray, translations:
             g_rot[..., j, :] = quat.multiply(g_rot[..., p, :], rotations[..., j, :])
             g_pos[..., j, :] = g_pos[..., p, :] + quat.rotate(g_rot[..., p, :], translations[..., j, :])
     return g_rot, g_pos
+
+
+def local_from_world(parents, g_rot: np.ndarray, g_pos: np.ndarray):
+    """Local rotations and translations from global ones, (F, J, 4) and (F, J, 3): inverse FK."""
+    parents = np.asarray(parents)
+    is_root = parents < 0
+    par = np.where(is_root, 0, parents)
+    parent_inv = quat.conjugate(g_rot[:, par])
+    rotations = quat.multiply(parent_inv, g_rot)
+    translations = quat.rotate(parent_inv, g_pos - g_pos[:, par])
+    rotations[:, is_root] = g_rot[:, is_root]
+    translations[:, is_root] = g_pos[:, is_root]
+    return rotations, translations

@@ -57,7 +57,7 @@ def _report(analysis, side_file, args) -> str:
             f"({sum(k == 'release' for _, k, _ in sol.events)} dribbles, {sum(k == 'shot' for _, k, _ in sol.events)} shots)")
     lines = [f"{clip.name}: {clip.frames} frames, ball {ball}",
              f"  phase Hz: {', '.join(freqs)}",
-             f"  labels: " + ", ".join(f"{s.label} {s.start}-{s.end}" for s in analysis.segments[:12])
+             "  labels: " + ", ".join(f"{s.label} {s.start}-{s.end}" for s in analysis.segments[:12])
              + (" ..." if len(analysis.segments) > 12 else "")]
     lines += [f"  note: {n}" for n in analysis.notes]
     if not args.dry_run:

@@ -42,9 +42,9 @@ def run(args: argparse.Namespace) -> int:
         _ensure_registered()
         bpy.ops.wm.read_factory_settings(use_empty=True)
     from addon.blender import ops_import
-    from addon.blender.import_job import mocap_in_folder
+    from addon.core.library import BLENDER_MOCAP_EXTENSIONS, find_mocap
 
-    files = [f for p in args.paths for f in (mocap_in_folder(p) if p.is_dir() else [p])]
+    files = find_mocap(args.paths, BLENDER_MOCAP_EXTENSIONS)
     if not files:
         return _fail(f"no .bvh or .fbx files in {', '.join(map(str, args.paths))}")
 
