@@ -27,6 +27,7 @@ def test_round_trip(tmp_path, cmu):
     assert back["source"]["file"] == "06_02.bvh" and len(back["source"]["sha1"]) == 40
     assert read_sidecar(tmp_path / "missing.courtside.json") is None
     assert [p.name for p in tmp_path.iterdir()] == ["06_02.courtside.json"]  # no temp files left
+    assert path.stat().st_mode & 0o044  # readable by others like any file the user saves (not 0600)
 
 
 @pytest.mark.parametrize("text,problem", [

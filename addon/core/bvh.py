@@ -8,6 +8,7 @@ wrong. The MOTION block is converted with one numpy call, so reading is bandwidt
 from __future__ import annotations
 
 import os
+import warnings as warnings_module
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -107,6 +108,8 @@ def _numbers(tokens: list[str], count: int, what: str, path, lineno) -> list[flo
 
 
 def _is_float(token: str) -> bool:
+    if "_" in token:  # Python's float() accepts 1_000; a BVH reader must not
+        return False
     try:
         float(token)
         return True
@@ -261,13 +264,19 @@ def _parse_motion(lines, i, channel_count, path):
                              first + len(body) + 1)
     if channel_count == 0:
         return np.zeros((frames, 0)), frame_time, warnings
-    tokens = " ".join(body).split()
-    if len(tokens) != frames * channel_count:
-        _raise_bad_count(body, channel_count, first, path)
-    try:
-        motion = np.array(tokens, dtype=np.float64).reshape(frames, channel_count)
-    except ValueError:
+    text = " ".join(body)
+    # np.fromstring parses in C and stops early at anything that is not a number; the count check
+    # catches that (and a wrong number of values), then a slow pass names the line. NaN and inf
+    # parse, and are rejected just below.
+    with warnings_module.catch_warnings():
+        warnings_module.simplefilter("ignore", DeprecationWarning)
+        values = np.fromstring(text, dtype=np.float64, sep=" ")
+    if len(values) != frames * channel_count:
+        tokens = text.split()
+        if len(tokens) != frames * channel_count:
+            _raise_bad_count(body, channel_count, first, path)
         _raise_bad_number(body, first, path)
+    motion = values.reshape(frames, channel_count)
     bad = ~np.isfinite(motion)
     if bad.any():
         row = int(np.argmax(bad.any(axis=1)))

@@ -71,6 +71,19 @@ class Clip:
                        **changes)
 
 
+def y_up_to_z_up(values: np.ndarray, quaternion: bool = False) -> np.ndarray:
+    """The +90 degree turn about X as a component swap: vectors (x, y, z) -> (x, -z, y); for
+    quaternions the conjugation q' = C q C^-1 turns the vector part the same way."""
+    out = np.empty_like(values)
+    k = 1 if quaternion else 0
+    if quaternion:
+        out[..., 0] = values[..., 0]
+    out[..., k] = values[..., k]
+    out[..., k + 1] = -values[..., k + 2]
+    out[..., k + 2] = values[..., k + 1]
+    return out
+
+
 def pose_height(skeleton: Skeleton, rotations: np.ndarray, translations: np.ndarray) -> float:
     """Vertical extent (Z) of one pose, End Sites included."""
     g_rot, g_pos = forward_kinematics(skeleton.parents, rotations[None], translations[None])
@@ -99,10 +112,9 @@ def clip_from_bvh(bvh: BVHFile, unit_scale: float | None = None, name: str | Non
         unit_name = "user"
     rotations, translations = _local_transforms(bvh)
     if axis == 1:  # Y up: conjugate every rotation by the axis change, rotate every translation
-        to_z = _Y_UP_TO_Z_UP
-        rotations = quat.multiply(quat.multiply(to_z, rotations), quat.conjugate(to_z))
-        translations = quat.rotate(to_z, translations)
-        skeleton = skeleton.rotated(to_z)
+        rotations = y_up_to_z_up(rotations, quaternion=True)
+        translations = y_up_to_z_up(translations)
+        skeleton = skeleton.rotated(_Y_UP_TO_Z_UP)
     elif axis == 0:
         raise CourtsideError("the skeleton stands along the X axis; only Y-up and Z-up files are supported",
                              bvh.path)

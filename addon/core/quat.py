@@ -30,17 +30,14 @@ inverse = conjugate  # for unit quaternions
 
 def multiply(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Hamilton product a * b (apply b, then a)."""
-    aw, ax, ay, az = np.moveaxis(a, -1, 0)
-    bw, bx, by, bz = np.moveaxis(b, -1, 0)
-    return np.stack(
-        [
-            aw * bw - ax * bx - ay * by - az * bz,
-            aw * bx + ax * bw + ay * bz - az * by,
-            aw * by - ax * bz + ay * bw + az * bx,
-            aw * bz + ax * by - ay * bx + az * bw,
-        ],
-        axis=-1,
-    )
+    aw, ax, ay, az = a[..., 0], a[..., 1], a[..., 2], a[..., 3]
+    bw, bx, by, bz = b[..., 0], b[..., 1], b[..., 2], b[..., 3]
+    out = np.empty(np.broadcast_shapes(a.shape, b.shape))
+    out[..., 0] = aw * bw - ax * bx - ay * by - az * bz
+    out[..., 1] = aw * bx + ax * bw + ay * bz - az * by
+    out[..., 2] = aw * by - ax * bz + ay * bw + az * bx
+    out[..., 3] = aw * bz + ax * by - ay * bx + az * bw
+    return out
 
 
 def rotate(q: np.ndarray, v: np.ndarray) -> np.ndarray:
@@ -67,9 +64,10 @@ def from_euler(angles: np.ndarray, order: str) -> np.ndarray:
     angles = np.asarray(angles, dtype=float)
     q = None
     for i, letter in enumerate(order.upper()):
-        axis = np.zeros(3)
-        axis[_AXES[letter]] = 1.0
-        qi = from_axis_angle(axis, angles[..., i])
+        half = 0.5 * angles[..., i]
+        qi = np.zeros(half.shape + (4,))
+        qi[..., 0] = np.cos(half)
+        qi[..., 1 + _AXES[letter]] = np.sin(half)
         q = qi if q is None else multiply(q, qi)
     return q
 

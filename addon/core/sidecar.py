@@ -8,6 +8,7 @@ from __future__ import annotations
 import hashlib
 import json
 import os
+import stat
 import tempfile
 from pathlib import Path
 
@@ -75,6 +76,7 @@ def write_atomic(path, text: str) -> None:
             f.write(text)
             f.flush()
             os.fsync(f.fileno())
+        os.chmod(tmp, _file_mode(path))  # mkstemp makes 0600; keep the file's mode or the default
         os.replace(tmp, path)
     except BaseException as exc:
         try:
@@ -92,6 +94,15 @@ def write_atomic(path, text: str) -> None:
             os.close(dir_fd)
     except OSError:
         pass
+
+
+def _file_mode(path: Path) -> int:
+    try:
+        return stat.S_IMODE(path.stat().st_mode)
+    except OSError:
+        umask = os.umask(0)
+        os.umask(umask)
+        return 0o666 & ~umask
 
 
 def write_sidecar(path, data: dict) -> None:

@@ -48,15 +48,24 @@ def _pose_change(positions: np.ndarray) -> np.ndarray:
 
 
 def detect_tpose(clip: Clip) -> int | None:
-    """Index of the calibration frame (first or last), or None."""
-    if clip.frames < 3:
+    """Index of the calibration frame (first or last), or None.
+
+    Forward kinematics runs only on the candidates, their neighbours and a sample of frame pairs
+    for the typical pose change, not on the whole clip.
+    """
+    n = clip.frames
+    if n < 3:
         return None
-    positions = clip.world_positions()
-    tpose = tpose_score(clip, positions)
-    change = _pose_change(positions)
-    typical = max(float(np.median(change)), 1e-6)
-    for frame, step in ((0, change[0]), (clip.frames - 1, change[-1])):
-        if tpose[frame] and step >= JUMP_RATIO_MIN * typical:
+    sample = np.linspace(1, n - 3, num=min(n - 3, 200)).astype(int) if n > 3 else np.array([1])
+    frames = np.concatenate([[0, 1, n - 2, n - 1], sample, sample + 1])
+    positions = clip.with_frames(frames).world_positions()
+    tpose = tpose_score(clip, positions[:4])
+    ends = _pose_change(positions[:4])  # 0->1, 1->n-2 (ignored), n-2->n-1
+    pairs = _pose_change(np.stack([positions[4:4 + len(sample)], positions[4 + len(sample):]], axis=1)
+                         .reshape(-1, *positions.shape[1:]))[::2]
+    typical = max(float(np.median(pairs)), 1e-6)
+    for frame, index, step in ((0, 0, ends[0]), (n - 1, 3, ends[2])):
+        if tpose[index] and step >= JUMP_RATIO_MIN * typical:
             return frame
     return None
 
