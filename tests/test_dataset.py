@@ -1,0 +1,67 @@
+"""Dataset rows from CMU clips: layout, root frame, mirroring, the split and the sequences."""
+import numpy as np
+import pytest
+
+from addon.core.features import FeatureLayout
+from training.dataset import SEQUENCE_LENGTH, DatasetSettings, build_dataset
+
+
+@pytest.fixture(scope="module")
+def built(cmu):
+    settings = DatasetSettings(paths=[str(cmu / n) for n in ("06_02.bvh", "06_06.bvh", "06_08.bvh")],
+                               validation_clips=["06_06"])
+    return build_dataset(settings)
+
+
+def test_layout_and_finite_rows(built):
+    layout, arrays, meta = built
+    assert isinstance(layout, FeatureLayout) and len(layout.posture_bones) == 25
+    n = len(arrays["X"])
+    assert arrays["X"].shape == (n, layout.input_size) and arrays["G"].shape == (n, layout.gating_size)
+    assert arrays["Y"].shape == (n, layout.output_size)
+    for key in ("X", "G", "Y"):
+        assert np.isfinite(arrays[key]).all(), key
+    assert len(meta["variants"]) == 3 * 2 * 2  # clips x (original, mirror) x two frame shifts
+    assert [s["file"] for s in meta["sources"]] == ["06_02.bvh", "06_06.bvh", "06_08.bvh"]
+
+
+def test_split_is_by_clip_and_sequences_stay_inside_variants(built):
+    layout, arrays, meta = built
+    for v in meta["variants"]:
+        lo, hi = v["rows"]
+        assert arrays["validation"][lo:hi].all() == (v["clip"] == "06_06")
+        assert not arrays["validation"][lo:hi].any() or v["clip"] == "06_06"
+    seq = arrays["sequences"]
+    assert seq.shape[1] == SEQUENCE_LENGTH and (np.diff(seq, axis=1) == 1).all()
+    bounds = np.array([v["rows"] for v in meta["variants"]])
+    variant_of = np.searchsorted(bounds[:, 1], seq, side="right")
+    assert (variant_of == variant_of[:, :1]).all()  # no sequence crosses two variants
+
+
+def test_root_frame_velocity_matches_the_motion(built):
+    layout, arrays, meta = built
+    vel = arrays["Y"][:, layout.output("root")][:, 3:5]
+    for v in meta["variants"]:
+        lo, hi = v["rows"]
+        moving = np.linalg.norm(vel[lo:hi], axis=1) > 0.5
+        mean = vel[lo:hi][moving].mean(axis=0)
+        if v["clip"] == "06_02":  # forward dribble: along +x (forward)
+            assert mean[0] > 1.0 and abs(mean[1]) < 0.3
+        elif v["clip"] == "06_06":  # backward dribble
+            assert mean[0] < -0.8
+        else:  # sideways dribble: along y, and the mirror goes the other way
+            assert abs(mean[1]) > 0.8 and abs(mean[0]) < 0.3
+            assert np.sign(mean[1]) == (-1 if v["mirrored"] else 1)
+
+
+def test_mirrored_rows_reflect_the_original(built):
+    layout, arrays, meta = built
+    rows = {(v["clip"], v["mirrored"], v["shift"]): v["rows"] for v in meta["variants"]}
+    (a0, a1), (b0, b1) = rows[("06_02", False, 0)], rows[("06_02", True, 0)]
+    pos = arrays["X"][:, layout.input("posture")].reshape(len(arrays["X"]), -1, 12)
+    bones = list(layout.posture_bones)
+    left, right = bones.index("LeftHand"), bones.index("RightHand")
+    original, mirrored = pos[a0:a1, right, :3], pos[b0:b1, left, :3]
+    np.testing.assert_allclose(mirrored[:, 0], original[:, 0], atol=1e-5)  # forward stays
+    np.testing.assert_allclose(mirrored[:, 1], -original[:, 1], atol=1e-5)  # left becomes right
+    np.testing.assert_allclose(mirrored[:, 2], original[:, 2], atol=1e-5)  # height stays

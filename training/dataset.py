@@ -1,0 +1,197 @@
+"""Build the training dataset from a clip library: mocap + sidecars -> X, G, Y rows.
+
+Per clip: load and analyse it (contacts, ball, labels, phases; `core.analysis`), then for the clip
+and its mirror, and for each 30 Hz frame shift (the paper's exports), compute every feature column
+with `core.motion_features` in the layout of `core.features.FeatureLayout`. Row t holds the inputs
+at frame t and the outputs of frame t + 1. Clips are split into training and validation as a whole
+(all variants of a clip on one side), so validation measures clips the network never saw.
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from addon.core.analysis import ClipAnalysis, analyze_clip
+from addon.core.errors import CourtsideError
+from addon.core.features import FeatureLayout
+from addon.core.library import find_mocap, load_clip
+from addon.core.mirror import lateral_axis, mirror_clip, reflect_vectors
+from addon.core.motion_features import (BALL_KEY_OFFSETS, KEY_OFFSETS, PHASE_KEY_OFFSETS, ball_features,
+                                        control_rows, dribble_pivot, key_frames, opponent_free, phase_updates,
+                                        posture, root_frames, rotate_into)
+from addon.core.sidecar import file_digest, read_sidecar, sidecar_path
+
+SEQUENCE_LENGTH = 8
+MIRROR_CONTACTS = [1, 0, 3, 2, 4]  # left/right feet and hands swap, the ball stays
+
+
+@dataclass
+class DatasetSettings:
+    paths: list[str] = field(default_factory=lambda: ["../shared/data/cmu"])
+    fps: float = 30.0
+    shifts: int = 2  # frame-shift variants per clip (the paper exports twice)
+    mirror: bool = True
+    validation_fraction: float = 0.15
+    validation_clips: list[str] = field(default_factory=list)  # names; overrides the fraction
+    sidecar_folder: str | None = None
+    require_labels: bool = False  # True: a clip without any label segment is an error
+
+
+@dataclass
+class ClipVariant:
+    name: str
+    clip_name: str
+    X: np.ndarray
+    G: np.ndarray
+    Y: np.ndarray
+
+
+def _pick(analysis: ClipAnalysis, fps: float, shift: int):
+    """Frame indices of a 30 Hz variant of the (native rate) analysis."""
+    ratio = analysis.clip.fps / fps
+    if abs(ratio - round(ratio)) > 1e-6:
+        raise CourtsideError(f"clip rate {analysis.clip.fps} Hz is not a whole multiple of {fps} Hz",
+                             analysis.clip.source)
+    return np.arange(shift, analysis.clip.frames, int(round(ratio)))
+
+
+def variant_features(analysis: ClipAnalysis, layout: FeatureLayout, fps: float, shift: int, mirrored: bool):
+    """(X, G, Y) rows for one variant: frames 0 .. F-2 of the 30 Hz clip (each row predicts the next)."""
+    frames = _pick(analysis, fps, shift)
+    clip = analysis.clip
+    contacts = analysis.contacts[frames].astype(float)
+    vectors = analysis.phases.vectors[frames]  # (F, 5, 2)
+    labels = analysis.label_values[frames]
+    ball = None if analysis.ball is None else analysis.ball[frames]
+    plane = np.array(analysis.points.floor_plane, dtype=float)
+    if mirrored:
+        axis = lateral_axis(clip.skeleton, clip.mirror_pairs)
+        clip = mirror_clip(clip)
+        contacts, vectors = contacts[:, MIRROR_CONTACTS], vectors[:, MIRROR_CONTACTS]
+        ball = None if ball is None else reflect_vectors(ball, axis)
+        plane[axis] = -plane[axis]
+    clip = clip.with_frames(frames, fps=fps)
+
+    def floor_at(p):
+        return plane[0] * p[..., 0] + plane[1] * p[..., 1] + plane[2]
+
+    n = clip.frames
+    if n < SEQUENCE_LENGTH + 1:
+        return None
+    names = clip.skeleton.names
+    g_rot, g_pos = clip.world()
+    root = root_frames(g_pos, names, clip.roles, floor_at, smooth_frames=3)
+    velocity = np.gradient(root.position, axis=0)[:, :2] * fps
+    ball_track = np.full((n, 3), np.nan) if ball is None else ball
+    pivot, momentum = dribble_pivot(root, ball_track, floor_at, fps)
+    now = np.arange(n)
+    nxt = np.minimum(now + 1, n - 1)
+    bones = [names.index(b) for b in layout.posture_bones]
+
+    control = control_rows(root, velocity, pivot, momentum, labels, key_frames(n, KEY_OFFSETS), now)
+    ball_in = ball_features(root, ball_track, fps, key_frames(n, BALL_KEY_OFFSETS), now)
+    contacts_in = contacts[key_frames(n, BALL_KEY_OFFSETS)]
+    opp_w, opp, opp_d = opponent_free(n, len(bones))
+    X = np.concatenate([control.reshape(n, -1), posture(g_rot, g_pos, bones, root, fps).reshape(n, -1),
+                        ball_in.reshape(n, -1), contacts_in.reshape(n, -1), opp_w, opp, opp_d], axis=1)
+    G = vectors[key_frames(n, KEY_OFFSETS)].reshape(n, -1)
+
+    # Outputs: frame t + 1 (the root's delta relative to frame t, the rest in frame t + 1's root).
+    delta = root.to_local(now, root.position[nxt])[:, :2]
+    dyaw = np.arctan2(np.sin(root.yaw[nxt] - root.yaw), np.cos(root.yaw[nxt] - root.yaw))
+    root_out = np.column_stack([
+        delta, dyaw,
+        rotate_into(root.facing[nxt], velocity[nxt]),
+        np.column_stack([rotate_into(root.facing[nxt], pivot[nxt, :2]), pivot[nxt, 2]]),
+        np.column_stack([rotate_into(root.facing[nxt], momentum[nxt, :2]), momentum[nxt, 2]]),
+        labels[nxt],
+    ])
+    future = control_rows(root, velocity, pivot, momentum, labels, key_frames(n, KEY_OFFSETS[7:] + 1), nxt)
+    posture_out = posture(g_rot, g_pos, bones, root, fps, reference=nxt)
+    ball_out = ball_features(root, ball_track, fps, nxt[:, None], nxt)[:, 0]
+    ball_out = np.concatenate([ball_out, np.zeros((n, 6))], axis=1)  # ball spin is not captured
+    phases_out = phase_updates(vectors, key_frames(n, PHASE_KEY_OFFSETS))
+    Y = np.concatenate([root_out, future.reshape(n, -1), posture_out.reshape(n, -1), ball_out, contacts[nxt],
+                        phases_out.reshape(n, -1)], axis=1)
+    rows = slice(0, n - 1)  # the last frame has no next frame
+    assert X.shape[1] == layout.input_size and G.shape[1] == layout.gating_size and Y.shape[1] == layout.output_size
+    return X[rows].astype(np.float32), G[rows].astype(np.float32), Y[rows].astype(np.float32)
+
+
+def _validation_names(names: list[str], settings: DatasetSettings) -> set[str]:
+    if settings.validation_clips:
+        unknown = set(settings.validation_clips) - set(names)
+        if unknown:
+            raise CourtsideError(f"validation clips not in the library: {', '.join(sorted(unknown))}")
+        return set(settings.validation_clips)
+    count = int(round(settings.validation_fraction * len(names)))
+    if count == 0 or len(names) < 2:
+        return set()
+    picks = np.linspace(0, len(names) - 1, count + 2)[1:-1].round().astype(int)  # spread, not the ends
+    return {sorted(names)[i] for i in picks}
+
+
+def build_dataset(settings: DatasetSettings, progress=None):
+    """Analyse every clip and build all rows. Returns (layout, arrays dict, meta dict)."""
+    paths = find_mocap(settings.paths)
+    if not paths:
+        raise CourtsideError(f"no mocap files in {', '.join(map(str, settings.paths))}")
+    started = time.perf_counter()
+    analyses, sources = [], []
+    for i, path in enumerate(paths):
+        sidecar = read_sidecar(sidecar_path(path, settings.sidecar_folder)) or {}
+        clip = load_clip(path, sidecar_folder=settings.sidecar_folder)
+        analysis = analyze_clip(clip, sidecar)
+        if settings.require_labels and not analysis.segments:
+            raise CourtsideError("clip has no action labels", path)
+        analyses.append(analysis)
+        sources.append({"file": path.name, "sha1": file_digest(path)})
+        if progress:
+            progress(i + 1, len(paths), path.name)
+    posture_bones = tuple(analyses[0].clip.roles["posture"])
+    for a in analyses[1:]:
+        if tuple(a.clip.roles["posture"]) != posture_bones:
+            raise CourtsideError("clips have different posture bones; one dataset needs one skeleton", a.clip.source)
+    layout = FeatureLayout(posture_bones)
+    validation = _validation_names([a.clip.name for a in analyses], settings)
+    X, G, Y, sequences, is_val, variants = [], [], [], [], [], []
+    base = 0
+    for analysis in analyses:
+        for mirrored in ([False, True] if settings.mirror else [False]):
+            for shift in range(settings.shifts):
+                rows = variant_features(analysis, layout, settings.fps, shift, mirrored)
+                if rows is None:
+                    continue
+                x, g, y = rows
+                X.append(x)
+                G.append(g)
+                Y.append(y)
+                count = len(x)
+                starts = np.arange(0, count - SEQUENCE_LENGTH + 1)
+                sequences.append(base + starts[:, None] + np.arange(SEQUENCE_LENGTH)[None])
+                is_val.append(np.full(count, analysis.clip.name in validation))
+                variants.append({"clip": analysis.clip.name, "mirrored": mirrored, "shift": shift,
+                                 "rows": [base, base + count]})
+                base += count
+    if not X:
+        raise CourtsideError("no clip is long enough to make training sequences")
+    arrays = {"X": np.concatenate(X), "G": np.concatenate(G), "Y": np.concatenate(Y),
+              "sequences": np.concatenate(sequences).astype(np.int64), "validation": np.concatenate(is_val)}
+    meta = {"sources": sources, "settings": asdict(settings), "variants": variants,
+            "validation_clips": sorted(validation), "build_seconds": round(time.perf_counter() - started, 2)}
+    return layout, arrays, meta
+
+
+def build_and_save(settings: DatasetSettings, out_path, progress=None):
+    from .data import save_dataset
+
+    layout, arrays, meta = build_dataset(settings, progress)
+    save_dataset(Path(out_path), arrays["X"], arrays["G"], arrays["Y"], arrays["sequences"], arrays["validation"],
+                 layout, meta)
+    return layout, arrays, meta
+
+
+__all__ = ["DatasetSettings", "build_dataset", "build_and_save", "variant_features"]
