@@ -6,9 +6,9 @@ from __future__ import annotations
 
 import bpy
 
-from . import ops_import, panels, prefs, props, ui_list
+from . import analysis_ops, labels_ui, ops_import, panels, prefs, props, ui_list
 
-_MODULES = (prefs, props, ops_import, ui_list, panels)
+_MODULES = (prefs, props, ops_import, analysis_ops, ui_list, panels, labels_ui)
 
 
 def _classes():
@@ -20,9 +20,11 @@ def register():
         bpy.utils.register_class(cls)
     props.register_properties()
     bpy.types.TOPBAR_MT_file_import.append(ops_import.menu_import)
+    labels_ui.register_keymaps()
 
 
 def unregister():
+    labels_ui.unregister_keymaps()
     bpy.types.TOPBAR_MT_file_import.remove(ops_import.menu_import)
     props.unregister_properties()
     for cls in reversed(_classes()):

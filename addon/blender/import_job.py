@@ -17,7 +17,7 @@ from ..core.clip import Clip
 from ..core.errors import CourtsideError
 from ..core.library import load_clip, prepare_clip, summarize
 from ..core.sidecar import folder_is_writable, new_sidecar, read_sidecar, sidecar_path, write_sidecar
-from . import anim, convert
+from . import anim, clip_store, convert
 
 
 # ID collections an import may add to (FBX files can bring meshes, materials, images, ...).
@@ -201,6 +201,9 @@ class ImportJob:
             anim.assign_action(obj, action)
         entry = context.scene.courtside.clips.add()
         entry.fill_from(item.clip, obj, action)
+        # Labels and contacts a sidecar already holds (an earlier analysis or the user's edits).
+        sidecar = read_sidecar(sidecar_path(item.path, self.sidecar_folder))
+        self.warnings += clip_store.load_from_sidecar(entry, sidecar)
         self.entries.append(entry.name)
         self.built.append(item)
 

@@ -6,7 +6,15 @@ import json
 import bpy
 
 from ..core.library import ClipSummary
-from . import anim
+from . import anim, ball_object, labels_ui
+
+
+class COURTSIDE_PG_label_segment(bpy.types.PropertyGroup):
+    """One action-label segment: a label over clip frames start..end (inclusive; Blender frame = + 1)."""
+
+    label: bpy.props.EnumProperty(name="Label", items=labels_ui.LABEL_ITEMS)
+    start: bpy.props.IntProperty(name="Start", min=0)
+    end: bpy.props.IntProperty(name="End", min=0)
 
 
 class COURTSIDE_PG_clip(bpy.types.PropertyGroup):
@@ -31,6 +39,17 @@ class COURTSIDE_PG_clip(bpy.types.PropertyGroup):
     roles_json: bpy.props.StringProperty(name="Roles", description="Bone roles as JSON (role -> joint name)",
                                          default="{}")
     mirror_pairs_json: bpy.props.StringProperty(name="Mirror Pairs", default="[]")
+    # What the analysis found, or the user decided (see analysis_ops, labels_ui).
+    segments: bpy.props.CollectionProperty(type=COURTSIDE_PG_label_segment)
+    active_segment_index: bpy.props.IntProperty(name="Active Segment", default=0, min=0)
+    labels_edited: bpy.props.BoolProperty(
+        name="Labels Edited", description="The segments are the user's: re-analysis keeps them")
+    contacts_json: bpy.props.StringProperty(
+        name="Contacts", description="Contact intervals per contact bone as JSON (clip frames, inclusive)",
+        default="{}")
+    ball_object: bpy.props.PointerProperty(name="Ball Object", type=bpy.types.Object,
+                                           description="The clip's ball, animated; edit it and re-analyse")
+    analyzed: bpy.props.BoolProperty(name="Analysed")
 
     @property
     def roles(self) -> dict:
@@ -89,7 +108,11 @@ def show_active_clip(scene) -> None:
 
 
 def _active_clip_changed(self, context):
-    show_active_clip(self.id_data)
+    scene = self.id_data
+    show_active_clip(scene)
+    # The timeline's label markers and the visible ball follow the active clip.
+    labels_ui.refresh_markers(scene)
+    ball_object.show_only_active_ball(scene)
 
 
 class COURTSIDE_PG_scene(bpy.types.PropertyGroup):
@@ -98,7 +121,7 @@ class COURTSIDE_PG_scene(bpy.types.PropertyGroup):
                                              update=_active_clip_changed)
 
 
-classes = (COURTSIDE_PG_clip, COURTSIDE_PG_scene)
+classes = (COURTSIDE_PG_label_segment, COURTSIDE_PG_clip, COURTSIDE_PG_scene)
 
 
 def register_properties():

@@ -1,0 +1,320 @@
+"""`courtside.analyze_clip`: contacts, ball, labels and local phases of library clips, into Blender.
+
+Per clip, in two stages so a failure leaves nothing half-written:
+1. compute (no Blender data changed): the core Clip of the library entry, the ball track when the
+   user edited the ball object, `core.analysis.analyze_clip`, the new sidecar content;
+2. apply: the ball object, the contact and phase F-curves in the clip's Action, the segments on
+   the library entry, then the sidecar (atomically; a read-only folder is a warning).
+"""
+from __future__ import annotations
+
+import json
+import traceback
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+
+import bpy
+import numpy as np
+
+from ..core.analysis import ClipAnalysis, analyze_clip, sidecar_with_analysis
+from ..core.clip import Clip
+from ..core.contacts import CONTACT_BONES, ContactSettings, intervals
+from ..core.errors import CourtsideError
+from ..core.library import load_clip, prepare_clip
+from ..core.roles import missing_roles
+from . import anim, ball_object, clip_store, convert, curves, labels_ui, prefs
+from .ops_import import _VIEW_EVENTS as VIEW_EVENTS
+
+
+@dataclass
+class ClipResult:
+    """What stage 1 computed for one entry; nothing of it is in Blender yet."""
+
+    analysis: ClipAnalysis
+    sidecar_file: Path
+    sidecar: dict
+    ball_track: np.ndarray | None  # to key on the ball object; None when the object was the source
+    warnings: list[str] = field(default_factory=list)
+    infos: list[str] = field(default_factory=list)  # the analysis' notes (a bone never in contact, ...)
+
+
+# What the last run reported, for scripts and tests (bpy.ops returns only {'FINISHED'}).
+last_warnings: list[str] = []
+last_infos: list[str] = []
+last_errors: list[str] = []
+
+
+def _ranges_text(runs) -> str:
+    """Clip-frame runs as Blender frame ranges: [[0, 9], [20, 20]] -> "1-10, 21"."""
+    return ", ".join(f"{s + 1}-{e + 1}" if e > s else f"{s + 1}" for s, e in runs)
+
+
+# -- Stage 1: compute -------------------------------------------------------------------------------------
+
+def _with_entry_roles(clip: Clip, entry) -> Clip:
+    """The roles the user set on the library entry win over the detected ones."""
+    roles = {k: v for k, v in entry.roles.items() if v}
+    unknown = sorted({v for v in roles.values() if isinstance(v, str) and v not in clip.skeleton.names})
+    if unknown:
+        raise CourtsideError(f"the clip's roles name joints that are not in it: {', '.join(unknown)}",
+                             entry.filepath)
+    return replace(clip, roles={**clip.roles, **roles})
+
+
+def _sampled_fbx_clip(context, entry, sidecar: dict, side_file: Path) -> Clip:
+    """An FBX clip is what its armature plays: sample the entry's Action on it (T-pose already gone)."""
+    obj = entry.armature
+    anim_data = obj.animation_data
+    previous = (anim_data.action, getattr(anim_data, "action_slot", None)) if anim_data else (None, None)
+    anim.assign_action(obj, entry.action)
+    try:
+        clip = convert.clip_from_armature(context.scene, obj, range(1, entry.frames + 1), entry.fps, entry.name,
+                                          entry.filepath)
+    finally:
+        if previous[0] is not None and previous[0] != entry.action:
+            anim.assign_action(obj, previous[0])
+    return prepare_clip(clip, sidecar, remove_tpose=False, sidecar_file=side_file)
+
+
+def core_clip(context, entry, sidecar: dict, side_file: Path) -> Clip:
+    """The library entry as a core Clip (frames 0..F-1 = Blender frames 1..F)."""
+    if entry.armature is None or entry.action is None:
+        raise CourtsideError(f"clip '{entry.name}' has lost its armature or Action; re-import it", entry.filepath)
+    path = Path(entry.filepath)
+    if path.suffix.lower() == ".fbx":
+        clip = _sampled_fbx_clip(context, entry, sidecar, side_file)
+    else:
+        # The same T-pose choice as the import: a removed frame was found (tpose_frame >= 0).
+        clip = load_clip(path, remove_tpose=entry.tpose_frame >= 0, sidecar_folder=prefs.sidecar_folder(context))
+    if clip.frames != entry.frames:
+        raise CourtsideError(f"the file has {clip.frames} motion frames, the library entry {entry.frames}; "
+                             "re-import the clip", path)
+    clip = _with_entry_roles(clip, entry)
+    missing = missing_roles(clip.roles)
+    if missing:
+        raise CourtsideError(f"bone roles missing: {', '.join(missing)} (no joint was recognised as them; "
+                             "set them in the clip's Roles, or in its sidecar)", path)
+    return clip
+
+
+def edited_ball_track(context, entry) -> tuple[np.ndarray, object] | None:
+    """(track (F, 3), object) from the clip's ball object when the user edited it (or chose it as the
+    ball source before), else None. Frames without a position are an error naming them."""
+    obj = ball_object.find_ball(entry)
+    if obj is None or not (ball_object.is_edited(obj) or entry.ball_source.startswith("object")):
+        return None
+    track = ball_object.sample_world_track(context.scene, obj, entry.frames)
+    if track is None:
+        raise CourtsideError(f"ball object '{obj.name}' has no animated location; key it, or analyse "
+                             "without Use Ball Object", entry.filepath)
+    missing = np.isnan(track).any(axis=1)
+    if missing.any():
+        raise CourtsideError(f"ball object '{obj.name}' has no position at frames {_ranges_text(intervals(missing))} "
+                             "(hidden, outside its keys or not a number); key and show it there, or analyse "
+                             "without Use Ball Object", entry.filepath)
+    return track, obj
+
+
+def _ball_record(sidecar: dict, clip: Clip, ball_obj) -> dict:
+    """The sidecar's ball record for this run: "object" when the object was the source; a solve
+    after an object source turns it back to "auto"."""
+    ball = dict(sidecar.get("ball") or {})
+    if ball_obj is not None:
+        return {"source": "object", "object": ball_obj.name}
+    if ball.get("source") == "object" and clip.ball is None:
+        return {"source": "auto"}
+    return ball
+
+
+def compute(context, entry, use_ball_object: bool) -> ClipResult:
+    """Stage 1 for one entry: no Blender data or file is changed (FBX sampling restores the frame)."""
+    side_file = clip_store.sidecar_file(context, entry)
+    sidecar = clip_store.read_entry_sidecar(context, entry)
+    if entry.labels_edited:  # the user's segments in Blender win, even when the sidecar could not be written
+        sidecar["labels"] = clip_store.labels_record(entry)
+    clip = core_clip(context, entry, sidecar, side_file)
+    edited = edited_ball_track(context, entry) if use_ball_object else None
+    ball_obj = None
+    if edited is not None:
+        track, ball_obj = edited
+        clip = replace(clip, ball=track, ball_source=f"object:{ball_obj.name}")
+    sidecar["ball"] = _ball_record(sidecar, clip, ball_obj)
+    settings = ContactSettings.from_json((sidecar.get("contacts") or {}).get("settings"))
+    analysis = analyze_clip(clip, sidecar, settings)
+    result = ClipResult(analysis, side_file, sidecar_with_analysis(sidecar, analysis, settings),
+                        ball_track=None if ball_obj is not None else _track_to_key(analysis))
+    solution = analysis.ball_solution
+    if solution is not None and solution.unsolved:
+        result.warnings.append(f"{entry.name}: ball not solved over frames {_ranges_text(solution.unsolved)}; "
+                               "no ball there (key the ball object to fill in)")
+    result.infos += [f"{entry.name}: {n}" for n in analysis.notes if not n.startswith("ball not solved")]
+    return result
+
+
+def _track_to_key(analysis: ClipAnalysis) -> np.ndarray:
+    if analysis.ball is None:
+        return np.full((analysis.clip.frames, 3), np.nan)
+    return analysis.ball
+
+
+# -- Stage 2: apply ------------------------------------------------------------------------------------------
+
+def _ball_source_text(analysis: ClipAnalysis) -> str:
+    if analysis.ball_solution is None:
+        return analysis.clip.ball_source
+    return f"solved {100 * analysis.ball_solution.solved_fraction:.0f}%"
+
+
+def apply(context, entry, result: ClipResult) -> None:
+    """Stage 2: write the result into Blender and the sidecar (a sidecar problem joins the warnings)."""
+    analysis = result.analysis
+    if result.ball_track is not None:
+        ball_object.write_track(context.scene, entry, result.ball_track)
+    curves.bake_contacts(entry.armature, entry.action, analysis.contacts)
+    curves.bake_phases(entry.armature, entry.action, analysis.phases.vectors)
+    clip_store.store_segments(entry, analysis.segments)
+    entry.labels_edited = analysis.labels_edited
+    entry.contacts_json = json.dumps({bone: intervals(analysis.contacts[:, k])
+                                      for k, bone in enumerate(CONTACT_BONES)})
+    entry.ball_source = _ball_source_text(analysis)
+    entry.analyzed = True
+    warning = clip_store.write_entry_sidecar(result.sidecar_file, result.sidecar)
+    if warning:
+        result.warnings.append(warning)
+
+
+def analyse_entry(context, entry, use_ball_object: bool) -> ClipResult:
+    """Compute then apply for one entry. A CourtsideError (bad input) comes from stage 1, so nothing
+    was changed; an unexpected failure is reported the same way (Ctrl Z undoes a partial stage 2)."""
+    try:
+        result = compute(context, entry, use_ball_object)
+        apply(context, entry, result)
+    except CourtsideError:
+        raise
+    except Exception as error:  # a bug or a Blender failure: a report, not a traceback in the UI
+        traceback.print_exc()
+        raise CourtsideError(f"unexpected error ({type(error).__name__}: {error})", entry.filepath) from None
+    return result
+
+
+def _clear_reports() -> None:
+    for reports in (last_warnings, last_infos, last_errors):
+        reports.clear()
+
+
+def _refresh_view(scene) -> None:
+    labels_ui.refresh_markers(scene)
+    ball_object.show_only_active_ball(scene)
+
+
+# -- The operator -------------------------------------------------------------------------------------------
+
+class COURTSIDE_OT_analyze_clip(bpy.types.Operator):
+    """Find contacts, reconstruct the ball, label actions and fit local phases for the active clip (or all)"""
+
+    bl_idname = "courtside.analyze_clip"
+    bl_label = "Analyse Clip"
+    bl_options = {'REGISTER', 'UNDO'}
+
+    # SKIP_SAVE: an option unticked once must not silently stay off (off re-solves and re-keys the ball).
+    all_clips: bpy.props.BoolProperty(name="All Clips", description="Analyse every clip in the library",
+                                      options={'SKIP_SAVE'})
+    use_ball_object: bpy.props.BoolProperty(
+        name="Use Ball Object", default=True, options={'SKIP_SAVE'},
+        description="When you edited the clip's ball object, its animated location is the ball: contacts and "
+                    "labels follow it")
+
+    @classmethod
+    def poll(cls, context):
+        return clip_store.active_entry(context) is not None
+
+    def _entries(self, context) -> list:
+        library = context.scene.courtside
+        return list(library.clips) if self.all_clips else [clip_store.active_entry(context)]
+
+    def invoke(self, context, event):
+        if self.all_clips and context.window is not None and len(context.scene.courtside.clips) > 1:
+            return self._start_modal(context)
+        return self.execute(context)
+
+    def execute(self, context):
+        _clear_reports()
+        entries = self._entries(context)
+        wm = context.window_manager
+        wm.progress_begin(0, len(entries))
+        try:
+            for done, entry in enumerate(entries):
+                self._analyse_one(context, entry)
+                wm.progress_update(done + 1)
+        finally:
+            wm.progress_end()
+        return self._finish(context, len(entries))
+
+    def _analyse_one(self, context, entry) -> None:
+        try:
+            result = analyse_entry(context, entry, self.use_ball_object)
+            last_warnings.extend(result.warnings)
+            last_infos.extend(result.infos)
+        except CourtsideError as error:
+            last_errors.append(f"{entry.name}: {error}" if self.all_clips else str(error))
+
+    def _finish(self, context, count: int, cancelled: bool = False):
+        _refresh_view(context.scene)
+        for info in last_infos:
+            self.report({'INFO'}, info)
+        for warning in last_warnings:
+            self.report({'WARNING'}, warning)
+        analysed = count - len(last_errors)
+        if last_errors and (analysed == 0 and not cancelled):
+            for error in last_errors:
+                self.report({'ERROR'}, error)
+            return {'CANCELLED'}
+        for error in last_errors:  # some clips of a batch failed: the others are done
+            self.report({'WARNING'}, f"not analysed: {error}")
+        text = "cancelled; " if cancelled else ""
+        self.report({'INFO'}, f"Courtside: {text}{analysed} clip(s) analysed")
+        return {'FINISHED'}
+
+    # -- modal, for all clips from the UI: one clip per timer tick, Esc stops ----------------------------
+
+    def _start_modal(self, context):
+        _clear_reports()
+        self._queue = [entry.name for entry in self._entries(context)]
+        self._count = 0
+        wm = context.window_manager
+        self._timer = wm.event_timer_add(0.001, window=context.window)
+        wm.progress_begin(0, len(self._queue))
+        wm.modal_handler_add(self)
+        return {'RUNNING_MODAL'}
+
+    def modal(self, context, event):
+        if event.type == 'ESC' and event.value == 'PRESS':
+            return self._end_modal(context, cancelled=True)
+        if event.type != 'TIMER':  # the view can move; nothing else may change data meanwhile
+            return {'PASS_THROUGH'} if event.type in VIEW_EVENTS else {'RUNNING_MODAL'}
+        if not self._queue:
+            return self._end_modal(context)
+        name = self._queue.pop(0)
+        entry = context.scene.courtside.clips.get(name)
+        if entry is not None:
+            self._show_status(context, f"Courtside: analysing {name} (Esc to stop)")
+            self._analyse_one(context, entry)
+        self._count += 1
+        context.window_manager.progress_update(self._count)
+        return {'RUNNING_MODAL'}
+
+    def _end_modal(self, context, cancelled: bool = False):
+        wm = context.window_manager
+        wm.event_timer_remove(self._timer)
+        wm.progress_end()
+        self._show_status(context, None)
+        # Clips done before Esc stay analysed (one undo step takes them all back).
+        return self._finish(context, self._count, cancelled)
+
+    @staticmethod
+    def _show_status(context, text):
+        if context.workspace is not None:
+            context.workspace.status_text_set(text)
+
+
+classes = (COURTSIDE_OT_analyze_clip,)
