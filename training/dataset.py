@@ -140,7 +140,7 @@ def build_dataset(settings: DatasetSettings, progress=None):
     if not paths:
         raise CourtsideError(f"no mocap files in {', '.join(map(str, settings.paths))}")
     started = time.perf_counter()
-    analyses, sources = [], []
+    analyses = []
     for i, path in enumerate(paths):
         sidecar = read_sidecar(sidecar_path(path, settings.sidecar_folder)) or {}
         clip = load_clip(path, sidecar_folder=settings.sidecar_folder)
@@ -148,7 +148,6 @@ def build_dataset(settings: DatasetSettings, progress=None):
         if settings.require_labels and not analysis.segments:
             raise CourtsideError("clip has no action labels", path)
         analyses.append(analysis)
-        sources.append({"file": path.name, "sha1": file_digest(path)})
         if progress:
             progress(i + 1, len(paths), path.name)
     posture_bones = tuple(analyses[0].clip.roles["posture"])
@@ -180,7 +179,9 @@ def build_dataset(settings: DatasetSettings, progress=None):
         raise CourtsideError("no clip is long enough to make training sequences")
     arrays = {"X": np.concatenate(X), "G": np.concatenate(G), "Y": np.concatenate(Y),
               "sequences": np.concatenate(sequences).astype(np.int64), "validation": np.concatenate(is_val)}
-    meta = {"sources": sources, "settings": asdict(settings), "variants": variants,
+    first = analyses[0].clip
+    meta = {"sources": _sources(settings), "settings": asdict(settings), "variants": variants,
+            "skeleton": {"names": list(first.skeleton.names), "roles": first.roles},
             "validation_clips": sorted(validation), "build_seconds": round(time.perf_counter() - started, 2)}
     return layout, arrays, meta
 
@@ -194,4 +195,35 @@ def build_and_save(settings: DatasetSettings, out_path, progress=None):
     return layout, arrays, meta
 
 
-__all__ = ["DatasetSettings", "build_dataset", "build_and_save", "variant_features"]
+def dataset_from_args(args, progress=print) -> str | None:
+    """For the command lines: build RUN/dataset.npz from `--library`, or reuse it when its sources
+    and settings are unchanged. Returns the dataset path to train on (None: use args.dataset)."""
+    if not getattr(args, "library", None):
+        return None
+    from .data import load_dataset
+
+    settings = DatasetSettings(paths=[str(p) for p in args.library], sidecar_folder=args.sidecar_dir,
+                               validation_clips=list(args.validation_clips or []))
+    out = Path(args.out) / "dataset.npz"
+    if out.is_file():
+        existing = load_dataset(out)
+        if existing.meta.get("settings") == asdict(settings) and existing.meta.get("sources") == _sources(settings):
+            progress(f"dataset: reusing {out} ({len(existing.X)} rows, hash {existing.hash[:12]})")
+            return str(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    layout, arrays, meta = build_and_save(settings, out, lambda i, n, name: progress(f"dataset: {i}/{n} {name}"))
+    progress(f"dataset: {len(arrays['X'])} rows ({int(arrays['validation'].sum())} validation) "
+             f"from {len(meta['sources'])} clips in {meta['build_seconds']} s -> {out}")
+    return str(out)
+
+
+def _sources(settings: DatasetSettings) -> list[dict]:
+    """Mocap files and their sidecars (labels and contact edits change the data too)."""
+    out = []
+    for p in find_mocap(settings.paths):
+        side = sidecar_path(p, settings.sidecar_folder)
+        out.append({"file": p.name, "sha1": file_digest(p), "sidecar_sha1": file_digest(side) if side.is_file() else None})
+    return out
+
+
+__all__ = ["DatasetSettings", "build_dataset", "build_and_save", "variant_features", "dataset_from_args"]
