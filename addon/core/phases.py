@@ -32,20 +32,27 @@ iterations per frame) by an exact, vectorised variable-projection least-squares 
   equation |x(mu)| = A_max (More-Sorensen), and when the optimal B leaves [min, max] it is fixed at
   the bound and the disc problem solved again. This gives the exact bounded optimum over (A, S, B)
   for one F: the profile SSE(F). The 4-parameter fit becomes a 1-D search over F.
-- Pass 1 (no continuity term): SSE(F) on a log-spaced grid of 64 frequencies in [0.25, 4] Hz for all
-  frames and bones at once. The window sums (sum sin^2, sum y sin, ...) come from cumulative sums of
-  the signal times the global-time basis, O(frames) per frequency whatever the window lengths; then a
-  batched golden-section search (20 steps) between the best grid point's neighbours on windows
-  gathered into padded (problems x samples) arrays.
+- Pass 1 (no continuity term): SSE(F) on a log-spaced grid of 96 frequencies in [0.25, 4] Hz for all
+  frames and bones at once. The window sums (sum sin^2, sum y sin, ...) come from running sums of
+  the signal times the global-time basis, O(frames) per frequency whatever the window lengths. Then
+  the 3 best local minima of each frame's grid profile (long windows have narrow, nearly tied
+  basins) are refined by a batched golden-section search (20 steps) between their grid neighbours,
+  on windows gathered into padded (problems x samples) arrays. There the window sums need no
+  trigonometry per sample: the samples are uniform in time, so the basis sums are Dirichlet kernels
+  in closed form and sum_j y_j exp(i w t_j) is a polynomial in exp(i w / fps) (Horner's rule).
 - Pass 2 (continuity): sum_k w_k (f - g_k)^2 = (sum w_k) (f - g_bar)^2 + const, with g_bar the weighted
   mean of the neighbours' pass-1 curves on the window. So E_i = (1 + lambda) mean (f - z)^2 + const
   with the target z = (y + lambda g_bar) / (1 + lambda): the same bounded sinusoid fit on a modified
-  signal, exactly. Its frequency search covers the neighbours' pass-1 frequencies (9 log-spaced
-  points, then golden section), and it never accepts a worse E_i than the pass-1 curve has.
-  `continuity_passes` > 1 repeats pass 2 against the previous pass (Jacobi iteration). The reference
-  fits frame after frame against the previous frames only; here both sides are used, once.
-No Python loop runs over frames: loops run over grid frequencies, search steps, neighbour offsets
-and chunks of problems, each step a numpy operation over many frames and bones.
+  signal, exactly. It searches the whole grid again (the 3 best local minima) plus the frame's
+  pass-1 frequency (+-one grid step), golden section on each, the best kept: E_i is never worse than
+  that of the pass-1 curve. `continuity_passes` > 1 repeats pass 2 against the previous pass (a
+  Jacobi iteration). The reference fits frame after frame against the previous frames only; here
+  the neighbours on both sides are used, from pass 1.
+- Checked against per-frame scipy least_squares (multi-start) on the same objective: never worse
+  than 1e-9 on any tested frame, often better (benchmarks/bench_phases.py, tests/test_phases.py).
+No Python loop runs over frames: loops run over grid frequencies, search steps, neighbour offsets,
+window samples (Horner) and chunks of problems, each step a numpy operation over many frames and
+bones at once.
 """
 from __future__ import annotations
 
@@ -55,7 +62,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .errors import CourtsideError
-from .signal import butter_lowpass, filtfilt, gaussian_kernel, gaussian_smooth, moving_window_mean_std
+from .signal import butter_lowpass, filtfilt, gaussian_smooth, moving_window_mean_std
 
 TWO_PI = 2.0 * math.pi
 _INV_PHI = (math.sqrt(5.0) - 1.0) / 2.0
@@ -74,8 +81,9 @@ class PhaseOptions:
     min_window_s: float = 0.1  # smallest fit half-window (so 4 parameters meet enough samples)
     min_frequency: float = 0.25  # Hz
     max_frequency: float = 4.0  # Hz
-    frequency_grid: int = 64  # log-spaced grid of the pass-1 search
+    frequency_grid: int = 96  # log-spaced grid of the frequency search (4.4 % steps)
     refine_steps: int = 20  # golden-section steps after the grid
+    refine_candidates: int = 3  # best local minima of the grid profile refined (near-ties of long windows)
     continuity_pad_s: float = 1.0 / 6.0  # neighbours i +- 1 .. pad - 1, weights (1 - k / pad)^2
     continuity_weight: float = 1.0  # lambda
     continuity_passes: int = 1
@@ -267,7 +275,26 @@ def _run_lengths(state: np.ndarray) -> np.ndarray:
 def _tr2(h11, h12, h22, g1, g2, radius):
     """argmin x'Hx - 2 g'x subject to |x| <= radius, H symmetric positive semi-definite 2x2 (batched).
 
-    Returns (x1, x2, value of x'Hx - 2 g'x)."""
+    Returns (x1, x2, value of x'Hx - 2 g'x). The common case (H well conditioned, the unconstrained
+    minimiser H^-1 g inside the disc) is solved directly; the rest through the eigenvectors of H and
+    Newton steps on the secular equation 1/|x(mu)| = 1/radius, x(mu) = (H + mu I)^-1 g."""
+    radius = np.broadcast_to(radius, np.shape(h11))
+    det = h11 * h22 - h12 * h12
+    scale = h11 + h22
+    with np.errstate(divide="ignore", invalid="ignore"):
+        x1 = (h22 * g1 - h12 * g2) / det
+        x2 = (h11 * g2 - h12 * g1) / det
+    inside = (det > 1e-12 * scale * scale) & (x1 * x1 + x2 * x2 <= radius * radius)
+    value = -(g1 * x1 + g2 * x2)
+    need = ~inside
+    if not need.any():
+        return x1, x2, value
+    x1, x2, value = x1.copy(), x2.copy(), value.copy()
+    x1[need], x2[need], value[need] = _tr2_eigen(h11[need], h12[need], h22[need], g1[need], g2[need], radius[need])
+    return x1, x2, value
+
+
+def _tr2_eigen(h11, h12, h22, g1, g2, radius):
     half_diff = 0.5 * (h11 - h22)
     spread = np.hypot(half_diff, h12)
     mid = 0.5 * (h11 + h22)
@@ -277,7 +304,6 @@ def _tr2(h11, h12, h22, g1, g2, radius):
     ct, st = np.cos(theta), np.sin(theta)
     gam1 = ct * g1 + st * g2
     gam2 = -st * g1 + ct * g2
-    radius = np.broadcast_to(radius, lam1.shape)
     gscale = np.abs(gam1) + np.abs(gam2)
     zero1 = np.abs(gam1) <= 1e-13 * gscale
     zero2 = np.abs(gam2) <= 1e-13 * gscale
@@ -293,6 +319,7 @@ def _tr2(h11, h12, h22, g1, g2, radius):
         g1n = np.where(zero1[need], 0.0, g1n)
         g2n = np.where(zero2[need], 0.0, g2n)
         rsafe = np.maximum(rn, 1e-300)
+        # Start left of the root (h <= 0 there); h is concave and increasing: Newton does not overshoot.
         mu = np.maximum(np.maximum(np.abs(g1n) / rsafe - l1n, np.abs(g2n) / rsafe - l2n), 0.0)
         with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
             for _ in range(12):
@@ -304,14 +331,12 @@ def _tr2(h11, h12, h22, g1, g2, radius):
                 h = 1.0 / np.sqrt(psi) - 1.0 / rsafe
                 dh = -0.5 * psi ** -1.5 * dpsi
                 step = np.where((psi > 0) & (dh > 0), h / dh, 0.0)
-                mu = np.maximum(mu - np.nan_to_num(step), mu * 0.0)
+                mu = np.maximum(mu - np.nan_to_num(step), 0.0)
             d1, d2 = l1n + mu, l2n + mu
             v1 = np.where(g1n == 0, 0.0, g1n / d1)
             v2 = np.where(g2n == 0, 0.0, g2n / d2)
         norm = np.hypot(v1, v2)
         shrink = np.where(norm > rn, rn / np.maximum(norm, 1e-300), 1.0)  # rounding guard
-        u1 = u1.copy()
-        u2 = u2.copy()
         u1[need] = np.nan_to_num(v1 * shrink)
         u2[need] = np.nan_to_num(v2 * shrink)
     value = lam1 * u1 * u1 + lam2 * u2 * u2 - 2.0 * (gam1 * u1 + gam2 * u2)
@@ -321,7 +346,9 @@ def _tr2(h11, h12, h22, g1, g2, radius):
 def _profile_solve(ss, sc, cc, s1, c1, n, ys, yc, y1, yy, amax, blo, bhi):
     """Exact bounded least squares of y ~ a s + c c + B from the window sums (batched).
 
-    Bounds |(a, c)| <= amax, blo <= B <= bhi. Returns (a, c, B, sse)."""
+    Bounds |(a, c)| <= amax, blo <= B <= bhi. All inputs broadcast together. Returns (a, c, B, sse)."""
+    ss, sc, cc, s1, c1, n, ys, yc, y1, yy, amax, blo, bhi = np.broadcast_arrays(
+        ss, sc, cc, s1, c1, n, ys, yc, y1, yy, amax, blo, bhi)
     inv_n = 1.0 / n
     h11 = ss - s1 * s1 * inv_n
     h12 = sc - s1 * c1 * inv_n
@@ -331,14 +358,12 @@ def _profile_solve(ss, sc, cc, s1, c1, n, ys, yc, y1, yy, amax, blo, bhi):
     a, c, value = _tr2(h11, h12, h22, g1, g2, amax)
     off = (y1 - s1 * a - c1 * c) * inv_n
     sse = yy - y1 * y1 * inv_n + value
-    blo = np.broadcast_to(blo, off.shape)
-    bhi = np.broadcast_to(bhi, off.shape)
     out = (off < blo) | (off > bhi)
     if out.any():
         beta = np.clip(off[out], blo[out], bhi[out])
         s1o, c1o = s1[out], c1[out]
         ao, co, vo = _tr2(ss[out], sc[out], cc[out], ys[out] - beta * s1o, yc[out] - beta * c1o,
-                          np.broadcast_to(amax, off.shape)[out])
+                          amax[out])
         a, c, off, sse = a.copy(), c.copy(), off.copy(), sse.copy()
         a[out], c[out], off[out] = ao, co, beta
         sse[out] = yy[out] - 2.0 * beta * y1[out] + beta * beta * n[out] + vo
@@ -374,21 +399,28 @@ class _Chunk:
         self.z1 = z.sum(1)
         self.zz = np.einsum("ij,ij->i", z, z)
         self._zt = np.ascontiguousarray(z.T)  # (samples, problems) for the Horner sums
+        counts = self.count.astype(int)
+        if np.all(np.diff(counts) >= 0):  # rows past a window's end are zeros: skip those problems
+            self._first_reaching = np.searchsorted(counts, np.arange(len(self._zt)), side="right")
+        else:
+            self._first_reaching = np.zeros(len(self._zt), dtype=int)
 
     def sums(self, freq):
         """Window sums of sin^2, sin cos, cos^2, sin, cos, z sin, z cos at per-problem frequencies.
 
-        The window samples are uniform in time (theta_j = theta_0 + delta j), so the basis sums are
-        Dirichlet kernels in closed form and sum_j z_j exp(i theta_j) is a polynomial in exp(i delta),
-        evaluated by Horner's rule: no trigonometric function per sample."""
+        `freq` has shape (problems,) or (candidates, problems). The window samples are uniform in time
+        (theta_j = theta_0 + delta j), so the basis sums are Dirichlet kernels in closed form and
+        sum_j z_j exp(i theta_j) is a polynomial in exp(i delta), evaluated by Horner's rule: no
+        trigonometric function per sample."""
         delta = TWO_PI * freq / self.fps
         sd = np.sin(delta)
-        if np.abs(sd).min() < 1e-4 or np.abs(np.sin(0.5 * delta)).min() < 1e-4:  # near Nyquist: direct sums
+        sh = np.sin(0.5 * delta)
+        if np.abs(sd).min() < 1e-4 or np.abs(sh).min() < 1e-4:  # near Nyquist: direct sums
             return self._direct_sums(freq)
         theta0 = TWO_PI * freq * self.t0
         n = self.count
         e0 = np.exp(1j * theta0)
-        k1 = np.exp(0.5j * delta * (n - 1)) * (np.sin(0.5 * n * delta) / np.sin(0.5 * delta))
+        k1 = np.exp(0.5j * delta * (n - 1)) * (np.sin(0.5 * n * delta) / sh)
         k2 = np.exp(1j * delta * (n - 1)) * (np.sin(n * delta) / sd)
         e1 = e0 * k1
         e2 = e0 * e0 * k2
@@ -397,14 +429,21 @@ class _Chunk:
         sc = 0.5 * e2.imag
         step = np.exp(1j * delta)
         zt = self._zt
-        acc = zt[-1].astype(complex)
-        for row in zt[-2::-1]:
-            acc *= step
-            acc += row
+        acc = np.zeros(np.shape(delta), dtype=complex)
+        first = self._first_reaching  # row j only touches problems first[j]: (sorted by window length)
+        for j in range(len(zt) - 1, -1, -1):
+            p = first[j]
+            part = acc[..., p:]
+            part *= step[..., p:]
+            part += zt[j, p:]
         acc *= e0
         return ss, sc, cc, e1.imag, e1.real, acc.imag, acc.real
 
     def _direct_sums(self, freq):
+        freq = np.asarray(freq)
+        if freq.ndim == 2:
+            parts = [self._direct_sums(f) for f in freq]
+            return tuple(np.stack(v) for v in zip(*parts))
         arg = TWO_PI * freq[:, None] * self.t
         s = np.sin(arg)
         s *= self.maskf
@@ -414,6 +453,17 @@ class _Chunk:
         z = self.z
         return (ss, np.einsum("ij,ij->i", s, c), self.count - ss, s.sum(1), c.sum(1),
                 np.einsum("ij,ij->i", z, s), np.einsum("ij,ij->i", z, c))
+
+    def grid_minima(self, grid, m: int, block_elements: int = 1 << 18):
+        """The m best local minima of the SSE over the candidate frequencies `grid` (streamed in
+        batches): (grid indices, SSE values), each (m, problems)."""
+        count = len(self.frame)
+        per = max(1, block_elements // max(count, 1))
+        top = _TopMinima((count,), m)
+        for k0 in range(0, len(grid), per):
+            block = grid[k0:k0 + per]
+            top.push(self.sse(np.broadcast_to(block[:, None], (len(block), count))))
+        return top.result()
 
     def solve(self, freq):
         ss, sc, cc, s1, c1, zs, zc = self.sums(freq)
@@ -441,6 +491,7 @@ def _iter_chunks(problem: PhaseProblem, budget: int = _CHUNK):
     lo, hi = problem.window_bounds()
     lo, hi = lo[:, cols], hi[:, cols]
     count = (hi - lo).ravel()
+    lo_flat = lo.ravel()
     frames = np.repeat(np.arange(problem.frames), len(cols))
     bones = np.tile(np.arange(len(cols)), problem.frames)
     order = np.argsort(count, kind="stable")
@@ -451,8 +502,51 @@ def _iter_chunks(problem: PhaseProblem, budget: int = _CHUNK):
         while end - start > 1 and (end - start) * sorted_count[end - 1] > budget:
             end = start + max(1, budget // sorted_count[end - 1])
         idx = order[start:end]
-        yield idx, _Chunk(problem, frames[idx], bones[idx], lo.ravel()[idx], count[idx], bone_index)
+        yield idx, _Chunk(problem, frames[idx], bones[idx], lo_flat[idx], count[idx], bone_index)
         start = end
+
+
+class _TopMinima:
+    """Streams a grid profile (one frequency after another) and keeps, per problem, the `m` lowest
+    local minima (value <= both grid neighbours): no (frequencies x problems) array is kept."""
+
+    def __init__(self, shape, m: int):
+        self.vals = np.full((m,) + tuple(shape), np.inf)
+        self.ks = np.zeros((m,) + tuple(shape), dtype=int)
+        self.before = np.full(shape, np.inf)  # value at k - 2
+        self.last = None  # value at k - 1
+        self.k = 0
+
+    def _offer(self, val, k):
+        worst = np.argmax(self.vals, axis=0)[None]
+        worst_val = np.take_along_axis(self.vals, worst, 0)[0]
+        replace = val < worst_val
+        if replace.any():
+            worst_k = np.take_along_axis(self.ks, worst, 0)[0]
+            np.put_along_axis(self.vals, worst, np.where(replace, val, worst_val)[None], 0)
+            np.put_along_axis(self.ks, worst, np.where(replace, k, worst_k)[None], 0)
+
+    def push(self, rows):
+        for v in rows:
+            if self.last is not None:
+                is_min = (self.last <= self.before) & (self.last <= v)
+                self._offer(np.where(is_min, self.last, np.inf), self.k - 1)
+                self.before = self.last
+            self.last = v
+            self.k += 1
+
+    def result(self):
+        """(grid indices, values), each (m, ...), best first; missing minima repeat the best."""
+        if self.last is not None:
+            self._offer(np.where(self.last <= self.before, self.last, np.inf), self.k - 1)
+            self.last = None
+        order = np.argsort(self.vals, axis=0, kind="stable")
+        vals = np.take_along_axis(self.vals, order, 0)
+        ks = np.take_along_axis(self.ks, order, 0)
+        missing = ~np.isfinite(vals)
+        ks = np.where(missing, ks[:1], ks)
+        vals = np.where(missing, vals[:1], vals)
+        return ks, vals
 
 
 def _golden(fun, lo, hi, steps, best_x, best_f):
@@ -478,42 +572,67 @@ def _golden(fun, lo, hi, steps, best_x, best_f):
 
 # =========================================================================== pass 1: grid + refine
 def frequency_grid(options: PhaseOptions) -> np.ndarray:
+    """Candidate frequencies of the grid search, log-spaced over [min_frequency, max_frequency]."""
     return np.geomspace(options.min_frequency, options.max_frequency, options.frequency_grid)
 
 
-def _grid_search(problem: PhaseProblem, grid: np.ndarray) -> np.ndarray:
-    """Index of the best grid frequency per (frame, active bone), from cumulative window sums."""
+def _grid_minima(problem: PhaseProblem, grid: np.ndarray, m: int, block_elements: int = 1 << 18):
+    """The m best local minima over the grid of the SSE per (frame, active bone), from running sums:
+    (grid indices, values), each (m, F, active bones).
+
+    Window sums of the data times the global-time basis sin(w tau), cos(w tau) come from running
+    sums: O(frames) per frequency, whatever the window lengths (the SSE does not depend on where
+    t = 0 is, so the global time basis gives the same profile as the local one)."""
     cols = np.flatnonzero(problem.active)
     y = problem.filtered[:, cols]
-    frames = problem.frames
+    frames, bones = y.shape
     lo, hi = problem.window_bounds()
     lo, hi = lo[:, cols], hi[:, cols]
     n = (hi - lo).astype(float)
-    zero = np.zeros((1, len(cols)))
 
-    def window_sum(values):  # values (F,) or (F, Bc) -> window sums (F, Bc)
-        cs = np.concatenate([np.zeros((1,) + values.shape[1:]), np.cumsum(values, axis=0)])
-        if cs.ndim == 1:
-            return cs[hi] - cs[lo]
-        return np.take_along_axis(cs, hi, 0) - np.take_along_axis(cs, lo, 0)
+    def window_sum(values):  # (K, F, Bc) or (K, F, 1) -> window sums (K, F, Bc)
+        cs = np.zeros((values.shape[0], frames + 1, values.shape[2]))
+        np.cumsum(values, axis=1, out=cs[:, 1:])
+        if values.shape[2] == 1:
+            cs = cs[:, :, 0]
+            return cs[:, hi] - cs[:, lo]
+        return (np.take_along_axis(cs, np.broadcast_to(hi, (len(cs),) + hi.shape), 1)
+                - np.take_along_axis(cs, np.broadcast_to(lo, (len(cs),) + lo.shape), 1))
 
-    del zero
-    y1 = window_sum(y)
-    yy = window_sum(y * y)
+    y1 = window_sum(y[None])[0]
+    yy = window_sum((y * y)[None])[0]
     tau = np.arange(frames) / problem.fps
     amax, blo, bhi = problem.amp_max[cols], problem.offset_lo[cols], problem.offset_hi[cols]
-    best = np.full(y.shape, np.inf)
-    best_k = np.zeros(y.shape, dtype=int)
-    for k, f in enumerate(grid):
-        arg = TWO_PI * f * tau
+    top = _TopMinima(y.shape, m)
+    per = max(1, block_elements // max(y.size, 1))
+    for k0 in range(0, len(grid), per):
+        block = grid[k0:k0 + per]
+        arg = TWO_PI * block[:, None, None] * tau[None, :, None]  # (K, F, 1)
         s, c = np.sin(arg), np.cos(arg)
         ss = window_sum(s * s)
-        sse = _profile_solve(ss, window_sum(s * c), n - ss, window_sum(s), window_sum(c), n,
-                             window_sum(y * s[:, None]), window_sum(y * c[:, None]), y1, yy, amax, blo, bhi)[3]
-        better = sse < best
-        best[better] = sse[better]
-        best_k[better] = k
-    return best_k
+        top.push(_profile_solve(ss, window_sum(s * c), n - ss, window_sum(s), window_sum(c), n,
+                                window_sum(y * s), window_sum(y * c), y1, yy, amax, blo, bhi)[3])
+    return top.result()
+
+
+def _refine(chunk: _Chunk, grid: np.ndarray, ks: np.ndarray, vals: np.ndarray, steps: int, start=None,
+            ratio: float = 1.05):
+    """Golden-section refinement around grid minima `ks` (candidates, N) with SSE `vals` between
+    their grid neighbours (and around `start` frequencies, if given, in [start / ratio, start *
+    ratio]); returns the best frequency found per problem."""
+    k_count = len(grid)
+    x0 = grid[ks]
+    lo = grid[np.maximum(ks - 1, 0)]
+    hi = grid[np.minimum(ks + 1, k_count - 1)]
+    f0 = vals
+    if start is not None:
+        x0 = np.vstack([x0, start[None]])
+        lo = np.vstack([lo, np.maximum(start / ratio, grid[0])[None]])
+        hi = np.vstack([hi, np.minimum(start * ratio, grid[-1])[None]])
+        f0 = np.vstack([f0, chunk.sse(start)[None]])
+    x, f = _golden(chunk.sse, lo, hi, steps, x0, f0)
+    pick = np.argmin(f, axis=0)
+    return x[pick, np.arange(x.shape[1])]
 
 
 def _empty_params(shape) -> CurveParams:
@@ -537,14 +656,10 @@ def fit_pass1(problem: PhaseProblem) -> CurveParams:
     if len(cols) == 0:
         return params
     grid = frequency_grid(opts)
-    best_k = _grid_search(problem, grid).ravel()
+    ks, vals = _grid_minima(problem, grid, opts.refine_candidates)
+    ks, vals = ks.reshape(len(ks), -1), vals.reshape(len(vals), -1)
     for idx, chunk in _iter_chunks(problem):
-        k = best_k[idx]
-        f0 = grid[k]
-        lo = grid[np.maximum(k - 1, 0)]
-        hi = grid[np.minimum(k + 1, len(grid) - 1)]
-        best_f = chunk.sse(f0)
-        freq, _ = _golden(chunk.sse, lo, hi, opts.refine_steps, f0, best_f)
+        freq = _refine(chunk, grid, ks[:, idx], vals[:, idx], opts.refine_steps)
         a, c, off, _ = chunk.solve(freq)
         _store(params, chunk, cols, a, c, freq, off)
     return params
@@ -593,20 +708,8 @@ def fit_continuity(problem: PhaseProblem, ref: CurveParams, start: CurveParams |
         gbar, wsum = _neighbour_mean(problem, chunk, ref, cols)
         lam_eff = np.where(wsum > 0, lam, 0.0)
         chunk.set_target((chunk.y + lam_eff[:, None] * gbar) / (1.0 + lam_eff[:, None]))
-        f0 = start.frequency[f, b]
-        f0_sse = chunk.sse(f0)
-        best_k, best_grid = np.zeros(len(f), dtype=int), np.full(len(f), np.inf)
-        for k, fk in enumerate(grid):
-            val = chunk.sse(np.full(len(f), fk))
-            better = val < best_grid
-            best_k[better], best_grid[better] = k, val[better]
-        use_start = f0_sse <= best_grid
-        g_lo = np.where(use_start, np.maximum(f0 / ratio, opts.min_frequency), grid[np.maximum(best_k - 1, 0)])
-        g_hi = np.where(use_start, np.minimum(f0 * ratio, opts.max_frequency),
-                        grid[np.minimum(best_k + 1, len(grid) - 1)])
-        best_x = np.where(use_start, f0, grid[best_k])
-        best_f = np.minimum(f0_sse, best_grid)
-        freq, _ = _golden(chunk.sse, g_lo, g_hi, opts.refine_steps, best_x, best_f)
+        ks, vals = chunk.grid_minima(grid, opts.refine_candidates)
+        freq = _refine(chunk, grid, ks, vals, opts.refine_steps, start=start.frequency[f, b], ratio=ratio)
         a, c, off, _ = chunk.solve(freq)
         _store(params, chunk, cols, a, c, freq, off)
     return params

@@ -326,8 +326,9 @@ def moving_window_mean_std(x, half_window, axis: int = 0, zero_std_to_one: bool 
     s2 = np.take_along_axis(c2, hi, 0) - np.take_along_axis(c2, lo, 0)
     mean_d = s1 / count
     var = np.maximum(s2 / count - mean_d ** 2, 0.0)
-    scale = np.maximum(np.abs(d).max(axis=0, keepdims=True), 1e-300) if n else 1.0
-    tiny = var <= (1e-12 * scale) ** 2 * 1e4
+    # Running sums leave rounding of about eps * n / count * scale^2 in var where it should be 0.
+    scale = np.abs(d).max(axis=0, keepdims=True) if n else np.zeros_like(var)
+    tiny = var <= 1e-13 * (n / count) * scale * scale
     std = np.sqrt(var)
     if zero_std_to_one:
         std = np.where(tiny, 1.0, std)
