@@ -32,6 +32,8 @@ class ContactSettings:
     hand_margin: float = 0.05  # ball surface to palm, metres
     ball_radius: float = BALL_RADIUS_M
     ball_margin: float = 0.03  # ball surface to floor, metres
+    foot_gap_s: float = 0.1  # a foot lifting for less than this stays in contact (marker noise)
+    foot_min_s: float = 0.05  # a touch shorter than this is not a contact
 
     def to_json(self) -> dict:
         return asdict(self)
@@ -142,7 +144,22 @@ def foot_contacts(points: BodyPoints, fps: float, settings: ContactSettings = Co
     """(F, 2) bool: foot end below floor + height threshold and slower than the speed threshold."""
     speed = np.linalg.norm(np.gradient(points.feet, axis=0), axis=-1) * fps
     height = points.height(points.feet)
-    return (height < settings.foot_height) & (speed < settings.foot_speed)
+    raw = (height < settings.foot_height) & (speed < settings.foot_speed)
+    gap, shortest = int(round(settings.foot_gap_s * fps)), int(round(settings.foot_min_s * fps))
+    return np.stack([debounce(raw[:, k], gap, shortest) for k in range(raw.shape[1])], axis=1)
+
+
+def debounce(mask: np.ndarray, max_gap: int, min_run: int) -> np.ndarray:
+    """Close gaps of at most `max_gap` frames, then drop runs shorter than `min_run` frames."""
+    out = mask.copy()
+    runs = intervals(mask)
+    for (_, end), (start, _) in zip(runs, runs[1:]):
+        if start - end - 1 <= max_gap:
+            out[end + 1:start] = True
+    for start, end in intervals(out):
+        if end - start + 1 < min_run:
+            out[start:end + 1] = False
+    return out
 
 
 def ball_contacts(points: BodyPoints, ball: np.ndarray, settings: ContactSettings = ContactSettings(),

@@ -1,0 +1,63 @@
+"""The whole analysis on CMU 06_02: hand and ball phases advance at the dribble frequency."""
+import numpy as np
+import pytest
+
+from addon.core.analysis import analyze_clip
+from addon.core.contacts import CONTACT_BONES, intervals
+from addon.core.errors import CourtsideError
+from addon.core.library import load_clip
+
+
+@pytest.fixture(scope="module")
+def analysis(cmu):
+    return analyze_clip(load_clip(cmu / "06_02.bvh"))
+
+
+def event_frequency(mask: np.ndarray, fps: float) -> float:
+    """Cycles per second counted from contact onsets: (onsets - 1) / time between first and last.
+    A contact already on at the first frame is no event (the clip starts with the ball in hand)."""
+    onsets = [s for s, _ in intervals(mask) if s > 0]
+    return (len(onsets) - 1) / ((onsets[-1] - onsets[0]) / fps)
+
+
+def phase_frequency(analysis, bone: str, lo: int, hi: int) -> float:
+    """Cycles per second of the fitted phase: unwrapped phase advance over [lo, hi]."""
+    k = CONTACT_BONES.index(bone)
+    vec = analysis.phases.vectors[lo:hi + 1, k]
+    angle = np.unwrap(np.arctan2(vec[:, 0], vec[:, 1])) / (2 * np.pi)
+    return (angle[-1] - angle[0]) / ((hi - lo) / analysis.clip.fps)
+
+
+@pytest.mark.parametrize("bone", ["right_hand", "ball"])
+def test_hand_and_ball_phases_run_at_the_dribble_frequency(analysis, bone):
+    k = CONTACT_BONES.index(bone)
+    mask = analysis.contacts[:, k]
+    onsets = [s for s, _ in intervals(mask) if s > 0]
+    assert len(onsets) >= 4
+    expected = event_frequency(mask, analysis.clip.fps)
+    measured = phase_frequency(analysis, bone, onsets[0], onsets[-1])
+    assert measured == pytest.approx(expected, rel=0.05), (measured, expected)
+
+
+@pytest.mark.parametrize("bone", ["left_foot", "right_foot"])
+def test_foot_phases_run_at_the_step_frequency(analysis, bone):
+    k = CONTACT_BONES.index(bone)
+    mask = analysis.contacts[:, k]
+    moving = np.flatnonzero(analysis.label_values[:, 1] > 0.5)  # the walking part, not the stand
+    onsets = [s for s, _ in intervals(mask) if moving[0] <= s <= moving[-1]]
+    assert len(onsets) >= 3  # at least two whole strides
+    expected = (len(onsets) - 1) / ((onsets[-1] - onsets[0]) / analysis.clip.fps)
+    measured = phase_frequency(analysis, bone, onsets[0], onsets[-1])
+    assert measured == pytest.approx(expected, rel=0.05), (measured, expected)
+
+
+def test_the_idle_hand_has_no_phase(analysis):
+    k = CONTACT_BONES.index("left_hand")
+    assert not analysis.contacts[:, k].any() and np.all(analysis.phases.amplitude[:, k] == 0)
+    assert any("left_hand" in n for n in analysis.notes)
+
+
+def test_short_clip_is_a_clear_error(cmu):
+    clip = load_clip(cmu / "06_02.bvh")
+    with pytest.raises(CourtsideError, match="frames"):
+        analyze_clip(clip.with_frames(np.arange(20)))
