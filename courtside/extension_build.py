@@ -2,7 +2,9 @@
 
 Stages, in order:
 1. `fetch_wheels`: pip-download the bundled wheels (hidapi, OpenEXR) per Blender platform into a cache.
-2. `stage_extension`: copy `addon/` as the package root, add the wheels and a manifest that lists them.
+2. `stage_extension`: copy `addon/` as the package root, `training/` and `presets/` into it (the
+   add-on runs the trainer from its own folder: `addon/blender/launcher.py`), add the wheels and a
+   manifest that lists them.
 3. `validate_extension`: Blender's `blender_ext.py validate` on the staged folder.
 4. `build_extension`: Blender's `blender_ext.py build`, one zip per platform when split.
 
@@ -23,6 +25,8 @@ from pathlib import Path
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
 ADDON_DIR = REPO_ROOT / "addon"
+TRAINING_DIR = REPO_ROOT / "training"
+PRESETS_DIR = REPO_ROOT / "presets"
 MANIFEST_PATH = REPO_ROOT / "blender_manifest.toml"
 PYPROJECT_PATH = REPO_ROOT / "pyproject.toml"
 STAGE_DIR = REPO_ROOT / "build" / "extension"
@@ -30,6 +34,9 @@ WHEEL_CACHE_DIR = REPO_ROOT / "build" / "wheels"
 OUTPUT_DIR = REPO_ROOT / "dist"
 
 MANIFEST_NAME = "blender_manifest.toml"
+# Copied into the staged package folder under their own names (the trainer and the shipped presets).
+BUNDLED_FOLDERS = (TRAINING_DIR, PRESETS_DIR)
+_IGNORED = shutil.ignore_patterns("__pycache__", "*.pyc")
 
 # Bundled in the zip; versions come from pyproject.toml so the two never drift.
 # numpy ships with Blender and usd-core would clash with Blender's own `pxr`: never bundled.
@@ -219,15 +226,24 @@ def stage_extension(
     stage_dir: Path = STAGE_DIR,
     addon_dir: Path = ADDON_DIR,
     manifest: Path = MANIFEST_PATH,
+    bundled: tuple[Path, ...] | list[Path] = BUNDLED_FOLDERS,
 ) -> Path:
-    """A fresh folder laid out as the zip root: the add-on package, `wheels/` and the manifest."""
+    """A fresh folder laid out as the zip root: the add-on package with `training/` and `presets/`
+    inside it (folders of `bundled` that exist), `wheels/` and the manifest."""
     if not (addon_dir / "__init__.py").is_file():
         raise ExtensionBuildError(f"staging failed: {addon_dir} is not a Python package")
+    for folder in bundled:
+        if (addon_dir / folder.name).exists():
+            raise ExtensionBuildError(f"staging failed: {addon_dir} already has a '{folder.name}' entry, "
+                                      f"which would clash with the bundled {folder}")
     text = staged_manifest_text(manifest.read_text(), list(platforms), [f"./wheels/{w.name}" for w in wheels])
     try:
         if stage_dir.exists():
             shutil.rmtree(stage_dir)
-        shutil.copytree(addon_dir, stage_dir, ignore=shutil.ignore_patterns("__pycache__", "*.pyc"))
+        shutil.copytree(addon_dir, stage_dir, ignore=_IGNORED)
+        for folder in bundled:
+            if folder.is_dir():
+                shutil.copytree(folder, stage_dir / folder.name, ignore=_IGNORED)
         (stage_dir / "wheels").mkdir(exist_ok=True)
         for wheel in wheels:
             shutil.copy2(wheel, stage_dir / "wheels" / wheel.name)

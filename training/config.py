@@ -45,6 +45,7 @@ class TrainConfig:
     float16: bool = False  # store the exported bundle's weights as float16
     log_every: int = 0  # also print a plain line every N steps (0 = only the progress bar)
     progress: bool = True  # tqdm progress bars (rank 0)
+    progress_json: bool = False  # one JSON object per line on stdout (start, step, epoch, done, error), no bars
 
     def __post_init__(self):
         self.hidden = tuple(int(h) for h in self.hidden)
@@ -134,6 +135,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--float16", action="store_true", default=None, help="store the bundle in float16")
     parser.add_argument("--log-every", type=int, help="print a line every N steps")
     parser.add_argument("--no-progress", action="store_true", help="no progress bars")
+    parser.add_argument("--progress-json", action="store_true",
+                        help="machine-readable progress: one JSON object per line on stdout, no progress bars")
 
 
 def config_from_args(args) -> TrainConfig:
@@ -156,4 +159,6 @@ def config_from_args(args) -> TrainConfig:
         data["out"] = args.out
     if args.no_progress:
         data["progress"] = False
+    # how this process reports, not a setting of the run: a resumed run follows its own flag
+    data["progress_json"] = bool(getattr(args, "progress_json", False))
     return TrainConfig.from_json(data)

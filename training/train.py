@@ -9,7 +9,9 @@ atomically to `<out>/checkpoint.pt`; `--resume` continues from it. Every random 
 comes from seeds derived from (seed, epoch, rank), so a run killed at any moment and resumed ends
 with the same steps and, on CPU, the same weights as a run that was never interrupted. The global
 batch is split over the processes in the order DistributedSampler gives, so N processes see the
-same batches as one. At the end rank 0 exports the bundle `<out>/model.npz`.
+same batches as one. At the end rank 0 exports the bundle `<out>/model.npz`. With `--progress-json`
+rank 0 also prints one JSON object per line (`JsonProgress`: start, step, epoch, done, error) for
+the Blender add-on, instead of the progress bars.
 """
 from __future__ import annotations
 
@@ -188,7 +190,8 @@ def load_checkpoint(path) -> dict:
 
 # -- one epoch of each model -------------------------------------------------------------------------------
 
-def motion_epoch(ctx, config, net, optimiser, schedule, data: Tensors, epoch: int, state: dict, bar) -> float:
+def motion_epoch(ctx, config, net, optimiser, schedule, data: Tensors, epoch: int, state: dict, bar,
+                 report=None) -> float:
     batches = _batches(ctx, len(data.sequences), config.batch_size, config.seed, epoch)
     feedback_draws = torch.Generator().manual_seed(epoch_seed(config.seed, epoch, 1))
     length = data.sequences.shape[1]
@@ -208,12 +211,12 @@ def motion_epoch(ctx, config, net, optimiser, schedule, data: Tensors, epoch: in
         total += value
         state["step"] += 1
         state["losses"].append(value)
-        _progress(ctx, config, bar, state, epoch, value, schedule.get_last_lr()[0])
+        _progress(ctx, config, bar, state, epoch, value, schedule.get_last_lr()[0], report=report)
     return total / max(len(batches), 1)
 
 
 def control_epoch(ctx, config, autoencoder, discriminator, opt_g, opt_d, data: Tensors, epoch: int, state: dict,
-                  bar) -> float:
+                  bar, report=None) -> float:
     batches = _batches(ctx, len(data.train_rows), config.control_batch_size, config.seed, epoch)
     autoencoder.train()
     discriminator.train()
@@ -236,7 +239,7 @@ def control_epoch(ctx, config, autoencoder, discriminator, opt_g, opt_d, data: T
         total += value
         state["control_step"] += 1
         state["control_losses"].append([value, _mean(ctx, d_loss.item())])
-        _progress(ctx, config, bar, state, epoch, value, config.control_lr, prefix="control ")
+        _progress(ctx, config, bar, state, epoch, value, config.control_lr, prefix="control ", report=report)
     return total / max(len(batches), 1)
 
 
@@ -252,7 +255,9 @@ def validation_loss(model, data: Tensors, chunk: int = 4096) -> float | None:
     return total / (len(data.validation) * data.Y.shape[1])
 
 
-def _progress(ctx, config, bar, state, epoch, loss, lr, prefix=""):
+def _progress(ctx, config, bar, state, epoch, loss, lr, prefix="", report=None):
+    if report is not None:
+        report.step(state, epoch, "control" if prefix else "motion", loss, lr)
     if bar is not None:
         bar.update(1)
         bar.set_postfix_str(f"loss {loss:.4f} lr {lr:.2e}", refresh=False)
@@ -261,10 +266,91 @@ def _progress(ctx, config, bar, state, epoch, loss, lr, prefix=""):
         print(f"{prefix}step {step} epoch {epoch + 1} loss {loss:.6f}", flush=True)
 
 
+# -- machine-readable progress (--progress-json) ---------------------------------------------------------------
+
+def _json_value(value):
+    if isinstance(value, float) and not math.isfinite(value):
+        return None  # strict JSON has no NaN / inf
+    return value
+
+
+def emit_json(event: str, **fields) -> None:
+    """One progress object as one line on stdout."""
+    print(json.dumps({"event": event, **{k: _json_value(v) for k, v in fields.items()}}), flush=True)
+
+
+class JsonProgress:
+    """`--progress-json` (rank 0): one JSON object per line on stdout, for the Blender add-on.
+
+    Events: "start", "step", "epoch", "done" and "error" (with "message"). Fields: `step` and
+    `total_steps` (motion and control steps together), `epoch` (1-based: the one running or just
+    finished) and `epochs` (motion + control), `model` ("motion" / "control"), `loss`, `val_loss`,
+    `eta_s` (seconds left), `bundle` (done). A non-finite number is null. Step lines come at most
+    every `interval` seconds; every epoch has its own line.
+    """
+
+    def __init__(self, config: TrainConfig, motion_steps: int, control_steps: int, state: dict,
+                 interval: float = 0.05):
+        self.steps = {"motion": motion_steps * config.epochs, "control": control_steps * config.control_epochs}
+        self.total_steps = sum(self.steps.values())
+        self.epochs = config.epochs + config.control_epochs
+        self.interval = interval
+        self.first = {"motion": state["step"], "control": state["control_step"]}
+        self.done = dict(self.first)
+        self.seconds = {"motion": 0.0, "control": 0.0}
+        self.clock = time.perf_counter()
+        self.last_line = -math.inf
+
+    def eta(self) -> float | None:
+        """Seconds left, from this process's time per step of each model (the other's when unmeasured)."""
+        rate = {m: self.seconds[m] / (self.done[m] - self.first[m]) for m in self.steps
+                if self.done[m] > self.first[m]}
+        if not rate:
+            return None
+        fallback = next(iter(rate.values()))
+        return sum(max(self.steps[m] - self.done[m], 0) * rate.get(m, fallback) for m in self.steps)
+
+    def start(self, state: dict, resumed: bool) -> None:
+        self.clock = time.perf_counter()
+        emit_json("start", step=sum(self.done.values()), total_steps=self.total_steps, epoch=state["epoch"],
+                  epochs=self.epochs, resumed=resumed)
+
+    def step(self, state: dict, epoch: int, model: str, loss: float, lr: float) -> None:
+        now = time.perf_counter()
+        self.seconds[model] += now - self.clock
+        self.clock = now
+        self.done = {"motion": state["step"], "control": state["control_step"]}
+        if now - self.last_line < self.interval:
+            return
+        self.last_line = now
+        emit_json("step", step=state["step"] + state["control_step"], total_steps=self.total_steps,
+                  epoch=epoch + 1, epochs=self.epochs, model=model, loss=loss, lr=lr, eta_s=self.eta())
+
+    def epoch(self, row: dict, state: dict, checkpoint: Path) -> None:
+        self.clock = time.perf_counter()  # validation and checkpoint time is not step time
+        emit_json("epoch", step=state["step"] + state["control_step"], total_steps=self.total_steps,
+                  epoch=row["epoch"], epochs=self.epochs, model=row["model"], loss=row["train"],
+                  val_loss=row["validation"], lr=row["lr"], seconds=row["seconds"], eta_s=self.eta(),
+                  checkpoint=str(checkpoint))
+
+    def finish(self, state: dict, bundle: Path, size: int) -> None:
+        emit_json("done", step=state["step"] + state["control_step"], total_steps=self.total_steps,
+                  epoch=state["epoch"], epochs=self.epochs, bundle=str(bundle), size_bytes=size, eta_s=0.0)
+
+
 # -- the run -------------------------------------------------------------------------------------------------
 
 def train(config: TrainConfig, resume: bool = False) -> dict:
     """Train the run in `config.out` (`resume`: from its checkpoint); returns the final state and paths."""
+    try:
+        return _train(config, resume)
+    except CourtsideError as exc:
+        if config.progress_json and int(os.environ.get("RANK", "0")) == 0:
+            emit_json("error", message=str(exc))
+        raise
+
+
+def _train(config: TrainConfig, resume: bool) -> dict:
     problems = config.problems()
     if problems:
         raise CourtsideError("bad training configuration: " + "; ".join(problems))
@@ -317,21 +403,27 @@ def train(config: TrainConfig, resume: bool = False) -> dict:
         write_atomic(out / "config.json", lambda f: f.write(json.dumps(config.to_json(), indent=1).encode()))
 
     total_epochs = config.epochs + config.control_epochs
+    control_steps = steps_per_epoch(len(tensors.train_rows), config.control_batch_size)
+    report = JsonProgress(config, motion_steps, control_steps, state) if ctx.main and config.progress_json else None
+    if report is not None:
+        report.start(state, resume_state is not None)
     started, first_epoch = time.perf_counter(), state["epoch"]
     for epoch in range(state["epoch"], total_epochs):
         torch.manual_seed(epoch_seed(config.seed, epoch, 2 + ctx.rank))  # dropout of this epoch, this process
         motion = epoch < config.epochs
-        steps = motion_steps if motion else steps_per_epoch(len(tensors.train_rows), config.control_batch_size)
+        steps = motion_steps if motion else control_steps
         bar = tqdm(total=steps, desc=f"epoch {epoch + 1}/{total_epochs}" + ("" if motion else " control"),
-                   leave=False, dynamic_ncols=True, file=sys.stderr) if ctx.main and config.progress else None
+                   leave=False, dynamic_ncols=True, file=sys.stderr) \
+            if ctx.main and config.progress and not config.progress_json else None
         t0 = time.perf_counter()
         if motion:
-            loss = motion_epoch(ctx, config, net, optimiser, schedule, tensors, epoch, state, bar)
+            loss = motion_epoch(ctx, config, net, optimiser, schedule, tensors, epoch, state, bar, report)
             val = validation_loss(model, tensors) if ctx.main else None
             row = {"epoch": epoch + 1, "model": "motion", "train": loss, "validation": val,
                    "lr": schedule.get_last_lr()[0], "step": state["step"]}
         else:
-            loss = control_epoch(ctx, config, autoencoder, discriminator, opt_g, opt_d, tensors, epoch, state, bar)
+            loss = control_epoch(ctx, config, autoencoder, discriminator, opt_g, opt_d, tensors, epoch, state, bar,
+                                 report)
             row = {"epoch": epoch + 1, "model": "control", "train": loss, "validation": None,
                    "lr": config.control_lr, "step": state["control_step"]}
         if bar is not None:
@@ -340,6 +432,8 @@ def train(config: TrainConfig, resume: bool = False) -> dict:
         state["history"].append(row)
         state["epoch"] = epoch + 1
         _checkpoint(ctx, config, checkpoint_path, modules, state, data)
+        if report is not None:
+            report.epoch(row, state, checkpoint_path)
         if ctx.main:
             done = epoch + 1 - first_epoch
             eta = (time.perf_counter() - started) / done * (total_epochs - epoch - 1)
@@ -355,6 +449,8 @@ def train(config: TrainConfig, resume: bool = False) -> dict:
                              training=_training_summary(state), float16=config.float16)
         print(f"bundle {bundle}: {size / 2 ** 20:.2f} MiB ({'float16' if config.float16 else 'float32'})", flush=True)
         result["bundle"] = str(bundle)
+        if report is not None:
+            report.finish(state, bundle, size)
     if ctx.distributed:
         dist.barrier()
         dist.destroy_process_group()

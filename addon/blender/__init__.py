@@ -6,9 +6,9 @@ from __future__ import annotations
 
 import bpy
 
-from . import analysis_ops, labels_ui, ops_import, panels, prefs, props, ui_list
+from . import analysis_ops, labels_ui, network_ui, ops_import, panels, prefs, props, train_ops, ui_list
 
-_MODULES = (prefs, props, ops_import, analysis_ops, ui_list, panels, labels_ui)
+_MODULES = (prefs, props, ops_import, analysis_ops, ui_list, panels, labels_ui, network_ui, train_ops)
 
 
 def _classes():
@@ -24,6 +24,7 @@ def register():
 
 
 def unregister():
+    train_ops.stop_training()
     labels_ui.unregister_keymaps()
     bpy.types.TOPBAR_MT_file_import.remove(ops_import.menu_import)
     props.unregister_properties()

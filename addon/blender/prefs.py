@@ -1,6 +1,7 @@
-"""Add-on preferences: where sidecars go. Read through `get_prefs`, which never fails."""
+"""Add-on preferences: where sidecars go, which Python trains. Read through `get_prefs`, which never fails."""
 from __future__ import annotations
 
+import sys
 from types import SimpleNamespace
 
 import bpy
@@ -8,7 +9,7 @@ import bpy
 # "addon" when registered from the source tree, "bl_ext.user_default.courtside" when installed.
 ADDON_ID = __package__.rpartition(".")[0]
 
-DEFAULTS = SimpleNamespace(sidecar_folder="")
+DEFAULTS = SimpleNamespace(sidecar_folder="", trainer_python="")
 
 
 class COURTSIDE_AddonPreferences(bpy.types.AddonPreferences):
@@ -20,9 +21,17 @@ class COURTSIDE_AddonPreferences(bpy.types.AddonPreferences):
         subtype='DIR_PATH',
         default=DEFAULTS.sidecar_folder,
     )
+    trainer_python: bpy.props.StringProperty(
+        name="Trainer Python",
+        description="A Python executable with PyTorch (e.g. a virtual environment's python) that runs the "
+                    "trainer; empty: Blender's own Python, which usually has no PyTorch",
+        subtype='FILE_PATH',
+        default=DEFAULTS.trainer_python,
+    )
 
     def draw(self, context):
         self.layout.prop(self, "sidecar_folder")
+        self.layout.prop(self, "trainer_python")
 
 
 def get_prefs(context=None):
@@ -39,6 +48,12 @@ def sidecar_folder(context=None) -> str | None:
     """The configured sidecar folder as an absolute path, or None for "next to the mocap"."""
     folder = get_prefs(context).sidecar_folder
     return bpy.path.abspath(folder) if folder else None
+
+
+def trainer_python(context=None) -> str:
+    """The Python that runs the trainer: the preference as an absolute path, else this interpreter."""
+    path = getattr(get_prefs(context), "trainer_python", "")
+    return bpy.path.abspath(path) if path else sys.executable
 
 
 classes = (COURTSIDE_AddonPreferences,)

@@ -1,4 +1,5 @@
-"""Scene properties: the clip library (`scene.courtside.clips`) and the active clip."""
+"""Scene properties: the clip library (`scene.courtside.clips`), the active clip, the network
+(`scene.courtside.network`, `scene.courtside.training`; see network_props)."""
 from __future__ import annotations
 
 import json
@@ -6,7 +7,7 @@ import json
 import bpy
 
 from ..core.library import ClipSummary
-from . import anim, ball_object, labels_ui
+from . import anim, ball_object, labels_ui, network_props
 
 
 class COURTSIDE_PG_label_segment(bpy.types.PropertyGroup):
@@ -119,14 +120,18 @@ class COURTSIDE_PG_scene(bpy.types.PropertyGroup):
     clips: bpy.props.CollectionProperty(type=COURTSIDE_PG_clip)
     active_clip_index: bpy.props.IntProperty(name="Active Clip", default=0, min=0,
                                              update=_active_clip_changed)
+    network: bpy.props.PointerProperty(type=network_props.COURTSIDE_PG_network)
+    training: bpy.props.PointerProperty(type=network_props.COURTSIDE_PG_training)
 
 
-classes = (COURTSIDE_PG_label_segment, COURTSIDE_PG_clip, COURTSIDE_PG_scene)
+classes = (COURTSIDE_PG_label_segment, COURTSIDE_PG_clip, *network_props.classes, COURTSIDE_PG_scene)
 
 
 def register_properties():
     bpy.types.Scene.courtside = bpy.props.PointerProperty(type=COURTSIDE_PG_scene)
+    network_props.register_properties()
 
 
 def unregister_properties():
+    network_props.unregister_properties()
     del bpy.types.Scene.courtside
