@@ -28,7 +28,8 @@ from pathlib import Path
 
 import numpy as np
 
-from addon.core.bundle import array_json, json_array, write_atomic
+from addon.core.atomic import write_atomic
+from addon.core.bundle import array_json, json_array
 from addon.core.errors import CourtsideError
 from addon.core.features import FeatureLayout
 

@@ -94,7 +94,8 @@ def bundle_metadata(layout: FeatureLayout, config: TrainConfig, data: Dataset, m
             "columns": "layout input block 'control', normalised with norm.x_mean / norm.x_std"},
         "config": config.to_json(),
         "dataset": {"hash": data.hash, "rows": data.rows, "path": str(data.path) if data.path else None,
-                    "clips": [src.get("file") for src in data.meta.get("sources", [])],
+                    "clips": [src.get("file") if isinstance(src, dict) else str(src)
+                              for src in data.meta.get("sources", [])],
                     "validation_clips": data.meta.get("validation_clips", [])},
         "training": training or {},
         "versions": {"courtside": courtside_version(), "torch": torch.__version__, "numpy": np.__version__,

@@ -30,7 +30,7 @@ from torch.nn.parallel import DistributedDataParallel
 from torch.utils.data import DistributedSampler
 from tqdm import tqdm
 
-from addon.core.bundle import write_atomic
+from addon.core.atomic import write_atomic
 from addon.core.errors import CourtsideError
 
 from .config import TrainConfig

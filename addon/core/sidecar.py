@@ -8,10 +8,9 @@ from __future__ import annotations
 import hashlib
 import json
 import os
-import stat
-import tempfile
 from pathlib import Path
 
+from .atomic import write_text_atomic
 from .errors import CourtsideError
 
 FORMAT = "courtside-sidecar"
@@ -61,53 +60,9 @@ def read_sidecar(path) -> dict | None:
     return data
 
 
-def write_atomic(path, text: str) -> None:
-    """Write to a temporary file in the same folder, fsync, then rename over the target.
-
-    A crash at any moment leaves either the old file or the new one, never a truncated file.
-    """
-    path = Path(path)
-    try:
-        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    except OSError as exc:
-        raise CourtsideError(f"cannot write here ({exc.strerror or exc})", path) from None
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as f:
-            f.write(text)
-            f.flush()
-            os.fsync(f.fileno())
-        os.chmod(tmp, _file_mode(path))  # mkstemp makes 0600; keep the file's mode or the default
-        os.replace(tmp, path)
-    except BaseException as exc:
-        try:
-            os.unlink(tmp)
-        except OSError:
-            pass
-        if isinstance(exc, OSError):
-            raise CourtsideError(f"cannot write file ({exc.strerror or exc})", path) from None
-        raise
-    try:  # make the rename itself durable
-        dir_fd = os.open(path.parent, os.O_RDONLY)
-        try:
-            os.fsync(dir_fd)
-        finally:
-            os.close(dir_fd)
-    except OSError:
-        pass
-
-
-def _file_mode(path: Path) -> int:
-    try:
-        return stat.S_IMODE(path.stat().st_mode)
-    except OSError:
-        umask = os.umask(0)
-        os.umask(umask)
-        return 0o666 & ~umask
-
-
 def write_sidecar(path, data: dict) -> None:
     data = {**data, "format": FORMAT, "version": VERSION}
-    write_atomic(path, json.dumps(data, indent=2, sort_keys=False) + "\n")
+    write_text_atomic(path, json.dumps(data, indent=2, sort_keys=False) + "\n")
 
 
 def folder_is_writable(folder) -> bool:
