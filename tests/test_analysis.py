@@ -61,3 +61,17 @@ def test_short_clip_is_a_clear_error(cmu):
     clip = load_clip(cmu / "06_02.bvh")
     with pytest.raises(CourtsideError, match="frames"):
         analyze_clip(clip.with_frames(np.arange(20)))
+
+
+def test_nan_in_a_ball_track_is_a_clear_error(cmu, tmp_path):
+    from addon.core.sidecar import write_sidecar
+
+    mocap = tmp_path / "06_02.bvh"
+    mocap.write_bytes((cmu / "06_02.bvh").read_bytes())
+    rows = ["frame,x,y,z"] + [f"{f},0.3,0,{'' if 100 <= f < 120 else 1.0}" for f in range(722)]
+    (tmp_path / "ball.csv").write_text("\n".join(rows) + "\n")
+    write_sidecar(tmp_path / "06_02.courtside.json", {"ball": {"source": "file", "file": "ball.csv"}})
+    before = (tmp_path / "06_02.courtside.json").read_bytes()
+    with pytest.raises(CourtsideError, match=r"NaN\) at frames 9[0-9]-1[01][0-9]"):
+        analyze_clip(load_clip(mocap))
+    assert (tmp_path / "06_02.courtside.json").read_bytes() == before

@@ -63,3 +63,11 @@ def test_analyze_missing_roles_is_a_clear_error_and_writes_nothing(cmu, tmp_path
     assert result.returncode == 1
     assert "paws.bvh" in result.stderr and "left_hand" in result.stderr
     assert sorted(p.name for p in tmp_path.iterdir()) == ["paws.bvh"]
+
+
+def test_analyze_contact_thresholds_from_the_command_line(cmu, tmp_path):
+    result = courtside("analyze", cmu / "06_02.bvh", "--sidecar-dir", tmp_path, "--foot-height", "0.001")
+    assert result.returncode == 0, result.stderr
+    side = read_sidecar(tmp_path / "06_02.courtside.json")
+    assert side["contacts"]["settings"]["foot_height"] == 0.001
+    assert side["contacts"]["intervals"]["left_foot"] == []  # nothing is within a millimetre of the floor

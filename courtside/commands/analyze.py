@@ -24,6 +24,10 @@ def add_arguments(parser):
     parser.add_argument("--sidecar-dir", metavar="DIR", type=Path,
                         help="keep sidecars in DIR instead of next to the mocap (for read-only folders)")
     parser.add_argument("--dry-run", action="store_true", help="analyse and print, write no sidecar")
+    thresholds = parser.add_argument_group("contact thresholds (for every clip of this run; default: the reference)")
+    for name, default in ContactSettings().to_json().items():
+        thresholds.add_argument(f"--{name.replace('_', '-')}", dest=f"contact_{name}", type=float, metavar="X",
+                                help=f"default {default:g}")
 
 
 def _analyze_one(path: Path, args):
@@ -33,7 +37,7 @@ def _analyze_one(path: Path, args):
                              "(use --sidecar-dir DIR, or --dry-run)", path)
     sidecar = read_sidecar(side_file) or new_sidecar(path)
     clip = load_clip(path, sidecar_folder=args.sidecar_dir)
-    settings = ContactSettings.from_json((sidecar.get("contacts") or {}).get("settings"))
+    settings = _contact_settings(args, sidecar)
     analysis = analyze_clip(clip, sidecar, settings)
     if not args.dry_run:
         write_sidecar(side_file, sidecar_with_analysis(sidecar, analysis, settings))
@@ -42,6 +46,13 @@ def _analyze_one(path: Path, args):
 
         plot_analysis(analysis, args.plot / f"{clip.name}.png")
     return analysis, side_file
+
+
+def _contact_settings(args, sidecar) -> ContactSettings:
+    """The sidecar's thresholds, with the ones given on the command line on top."""
+    stored = ContactSettings.from_json((sidecar.get("contacts") or {}).get("settings")).to_json()
+    given = {name: getattr(args, f"contact_{name}") for name in stored if getattr(args, f"contact_{name}") is not None}
+    return ContactSettings.from_json({**stored, **given})
 
 
 def _report(analysis, side_file, args) -> str:
