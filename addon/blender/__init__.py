@@ -6,9 +6,10 @@ from __future__ import annotations
 
 import bpy
 
-from . import analysis_ops, labels_ui, network_ui, ops_import, panels, prefs, props, train_ops, ui_list
+from . import (analysis_ops, contacts_ui, labels_ui, network_ui, ops_import, panels, prefs, props, train_ops,
+               ui_list)
 
-_MODULES = (prefs, props, ops_import, analysis_ops, ui_list, panels, labels_ui, network_ui, train_ops)
+_MODULES = (prefs, props, ops_import, analysis_ops, ui_list, panels, labels_ui, contacts_ui, network_ui, train_ops)
 
 
 def _classes():

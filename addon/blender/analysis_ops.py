@@ -126,12 +126,29 @@ def _ball_record(sidecar: dict, clip: Clip, ball_obj) -> dict:
     return ball
 
 
-def compute(context, entry, use_ball_object: bool) -> ClipResult:
-    """Stage 1 for one entry: no Blender data or file is changed (FBX sampling restores the frame)."""
+def _settings_note(sidecar: dict, settings: ContactSettings) -> str | None:
+    """When the sidecar's contact thresholds differ from the library's (which win), which ones."""
+    stored = (sidecar.get("contacts") or {}).get("settings")
+    if not stored:
+        return None
+    old = ContactSettings.from_json(stored)
+    changed = [f"{k} {getattr(old, k):g} -> {v:g}" for k, v in settings.to_json().items() if getattr(old, k) != v]
+    return f"contact thresholds from the library, not the sidecar: {', '.join(changed)}" if changed else None
+
+
+def compute(context, entry, use_ball_object: bool, overrides: list[dict] | None = None) -> ClipResult:
+    """Stage 1 for one entry: no Blender data or file is changed (FBX sampling restores the frame).
+
+    overrides: the contact overrides to analyse with (an edit not stored yet); else the entry's when
+    the user edited them in Blender, else the sidecar's."""
     side_file = clip_store.sidecar_file(context, entry)
     sidecar = clip_store.read_entry_sidecar(context, entry)
     if entry.labels_edited:  # the user's segments in Blender win, even when the sidecar could not be written
         sidecar["labels"] = clip_store.labels_record(entry)
+    if overrides is None and entry.contact_overrides_edited:  # the same for contact overrides
+        overrides = clip_store.overrides_of(entry)
+    if overrides is not None:
+        sidecar["contacts"] = {**(sidecar.get("contacts") or {}), "overrides": overrides}
     clip = core_clip(context, entry, sidecar, side_file)
     edited = edited_ball_track(context, entry) if use_ball_object else None
     ball_obj = None
@@ -139,7 +156,8 @@ def compute(context, entry, use_ball_object: bool) -> ClipResult:
         track, ball_obj = edited
         clip = replace(clip, ball=track, ball_source=f"object:{ball_obj.name}")
     sidecar["ball"] = _ball_record(sidecar, clip, ball_obj)
-    settings = ContactSettings.from_json((sidecar.get("contacts") or {}).get("settings"))
+    settings = context.scene.courtside.contact_settings.to_core()  # the library's thresholds win
+    note = _settings_note(sidecar, settings)
     analysis = analyze_clip(clip, sidecar, settings)
     result = ClipResult(analysis, side_file, sidecar_with_analysis(sidecar, analysis, settings),
                         ball_track=None if ball_obj is not None else _track_to_key(analysis))
@@ -148,6 +166,8 @@ def compute(context, entry, use_ball_object: bool) -> ClipResult:
         result.warnings.append(f"{entry.name}: ball not solved over frames {_ranges_text(solution.unsolved)}; "
                                "no ball there (key the ball object to fill in)")
     result.infos += [f"{entry.name}: {n}" for n in analysis.notes if not n.startswith("ball not solved")]
+    if note:
+        result.infos.append(f"{entry.name}: {note}")
     return result
 
 
@@ -177,17 +197,18 @@ def apply(context, entry, result: ClipResult) -> None:
     entry.contacts_json = json.dumps({bone: intervals(analysis.contacts[:, k])
                                       for k, bone in enumerate(CONTACT_BONES)})
     entry.ball_source = _ball_source_text(analysis)
+    clip_store.store_overrides(entry, result.sidecar["contacts"]["overrides"])
     entry.analyzed = True
     warning = clip_store.write_entry_sidecar(result.sidecar_file, result.sidecar)
     if warning:
         result.warnings.append(warning)
 
 
-def analyse_entry(context, entry, use_ball_object: bool) -> ClipResult:
+def analyse_entry(context, entry, use_ball_object: bool, overrides: list[dict] | None = None) -> ClipResult:
     """Compute then apply for one entry. A CourtsideError (bad input) comes from stage 1, so nothing
     was changed; an unexpected failure is reported the same way (Ctrl Z undoes a partial stage 2)."""
     try:
-        result = compute(context, entry, use_ball_object)
+        result = compute(context, entry, use_ball_object, overrides)
         apply(context, entry, result)
     except CourtsideError:
         raise

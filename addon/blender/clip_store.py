@@ -65,6 +65,43 @@ def contact_masks(intervals: dict, frames: int):
     return np.stack([from_intervals(intervals.get(bone, []), frames) for bone in CONTACT_BONES], axis=1)
 
 
+# -- Contact overrides (the user's "force on / off", clip frames, as in the sidecar) ---------------------
+
+def overrides_of(entry) -> list[dict]:
+    """The entry's contact overrides as sidecar records, in their order (a later one wins)."""
+    return [{"bone": o.bone, "start": o.start, "end": o.end, "value": int(o.value)} for o in entry.contact_overrides]
+
+
+def store_overrides(entry, overrides: list[dict]) -> None:
+    entry.contact_overrides.clear()
+    for record in overrides:
+        item = entry.contact_overrides.add()
+        item.bone, item.start, item.end = record["bone"], int(record["start"]), int(record["end"])
+        item.value = bool(record["value"])
+    if entry.active_override_index >= len(overrides):
+        entry.active_override_index = max(0, len(overrides) - 1)
+
+
+def parse_overrides(data, frames: int, source="") -> list[dict]:
+    """Sidecar overrides checked against the clip: a known bone, 0 <= start <= end < frames."""
+    if not isinstance(data, list):
+        raise CourtsideError("contact overrides must be a list", source)
+    out = []
+    for i, record in enumerate(data):
+        try:
+            bone, start, end, value = record["bone"], int(record["start"]), int(record["end"]), bool(record["value"])
+        except (KeyError, TypeError, ValueError):
+            raise CourtsideError(f"contact override {i} needs bone, start, end and value", source) from None
+        if bone not in CONTACT_BONES:
+            raise CourtsideError(f"contact override {i}: unknown bone {bone!r} (one of {', '.join(CONTACT_BONES)})",
+                                 source)
+        if not 0 <= start <= end < frames:
+            raise CourtsideError(f"contact override {i}: clip frames {start}-{end} are not inside the clip "
+                                 f"(0-{frames - 1})", source)
+        out.append({"bone": bone, "start": start, "end": end, "value": int(value)})
+    return out
+
+
 # -- Sidecars -------------------------------------------------------------------------------------
 
 def sidecar_file(context, entry) -> Path:
@@ -108,7 +145,7 @@ def save_labels(context, entry) -> str | None:
 # -- Import: what a sidecar already knows ------------------------------------------------------------
 
 def load_from_sidecar(entry, sidecar: dict | None) -> list[str]:
-    """Labels and contacts from a sidecar into a new library entry; returns warnings.
+    """Labels, contacts and contact overrides from a sidecar into a new library entry; returns warnings.
 
     A sidecar written for another frame count (the T-pose option changed, the file was edited) is
     not loaded: its frame numbers would point at other poses.
@@ -128,7 +165,15 @@ def load_from_sidecar(entry, sidecar: dict | None) -> list[str]:
         segments = []
     store_segments(entry, segments, active=0)
     entry.labels_edited = bool(labels.get("edited")) and not warnings
-    intervals = (sidecar.get("contacts") or {}).get("intervals") or {}
+    contacts = sidecar.get("contacts") or {}
+    try:
+        overrides = parse_overrides(contacts.get("overrides", []), entry.frames, entry.filepath)
+    except CourtsideError as error:
+        warnings.append(f"contact overrides not loaded: {error}")
+        overrides = []
+    store_overrides(entry, overrides)
+    entry.contact_overrides_edited = False  # the sidecar's, as they are
+    intervals = contacts.get("intervals") or {}
     entry.contacts_json = json.dumps({bone: intervals.get(bone, []) for bone in CONTACT_BONES if bone in intervals})
     if intervals and entry.armature is not None and entry.action is not None:
         curves.bake_contacts(entry.armature, entry.action, contact_masks(intervals, entry.frames))

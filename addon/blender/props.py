@@ -1,4 +1,5 @@
-"""Scene properties: the clip library (`scene.courtside.clips`), the active clip, the network
+"""Scene properties: the clip library (`scene.courtside.clips`), the active clip, the library's contact
+thresholds (`scene.courtside.contact_settings`; see contacts_ui), the network
 (`scene.courtside.network`, `scene.courtside.training`; see network_props)."""
 from __future__ import annotations
 
@@ -7,7 +8,7 @@ import json
 import bpy
 
 from ..core.library import ClipSummary
-from . import anim, ball_object, labels_ui, network_props
+from . import anim, ball_object, contacts_ui, labels_ui, network_props
 
 
 class COURTSIDE_PG_label_segment(bpy.types.PropertyGroup):
@@ -51,6 +52,11 @@ class COURTSIDE_PG_clip(bpy.types.PropertyGroup):
     ball_object: bpy.props.PointerProperty(name="Ball Object", type=bpy.types.Object,
                                            description="The clip's ball, animated; edit it and re-analyse")
     analyzed: bpy.props.BoolProperty(name="Analysed")
+    contact_overrides: bpy.props.CollectionProperty(type=contacts_ui.COURTSIDE_PG_contact_override)
+    active_override_index: bpy.props.IntProperty(name="Active Override", default=0, min=0)
+    contact_overrides_edited: bpy.props.BoolProperty(
+        name="Contact Overrides Edited",
+        description="The overrides are the user's edits in Blender: analysis uses them over the sidecar's")
 
     @property
     def roles(self) -> dict:
@@ -120,11 +126,16 @@ class COURTSIDE_PG_scene(bpy.types.PropertyGroup):
     clips: bpy.props.CollectionProperty(type=COURTSIDE_PG_clip)
     active_clip_index: bpy.props.IntProperty(name="Active Clip", default=0, min=0,
                                              update=_active_clip_changed)
+    contact_settings: bpy.props.PointerProperty(type=contacts_ui.COURTSIDE_PG_contact_settings,
+                                                name="Contact Thresholds")
+    contact_bone: bpy.props.EnumProperty(name="Contact Bone", items=contacts_ui.BONE_ITEMS,
+                                         description="The bone the contact override buttons work on")
     network: bpy.props.PointerProperty(type=network_props.COURTSIDE_PG_network)
     training: bpy.props.PointerProperty(type=network_props.COURTSIDE_PG_training)
 
 
-classes = (COURTSIDE_PG_label_segment, COURTSIDE_PG_clip, *network_props.classes, COURTSIDE_PG_scene)
+classes = (COURTSIDE_PG_label_segment, *contacts_ui.property_classes, COURTSIDE_PG_clip, *network_props.classes,
+           COURTSIDE_PG_scene)
 
 
 def register_properties():
