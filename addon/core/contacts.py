@@ -193,8 +193,9 @@ def apply_overrides(contacts: np.ndarray, overrides: list[dict], source="") -> n
         except (KeyError, ValueError, TypeError):
             raise CourtsideError(f"contact override {i} needs bone (one of {', '.join(CONTACT_BONES)}), "
                                  "start, end and value", source) from None
-        if not 0 <= start <= end:
-            raise CourtsideError(f"contact override {i}: start {start} and end {end} are not a frame range", source)
+        if not 0 <= start <= end < len(contacts):
+            raise CourtsideError(f"contact override {i}: frames {start}-{end} are not inside the clip "
+                                 f"(0-{len(contacts) - 1})", source)
         out[start:end + 1, bone] = value
     return out
 
