@@ -47,7 +47,7 @@ def main() -> int:
     start = time.perf_counter()
     pred = np.concatenate([forward(bundle, xn[i:i + 4096], gn[i:i + 4096]) for i in range(0, len(xn), 4096)])
     seconds = time.perf_counter() - start
-    print(f"bundle {Path(args.bundle).name}: {bundle.experts()} experts, {len(X)} rows "
+    print(f"bundle {Path(args.bundle).name}: {bundle.experts} experts, {len(X)} rows "
           f"({int(val.sum())} validation: {', '.join(meta['dataset'].get('validation_clips') or [])}); "
           f"forward pass {1e6 * seconds / len(X):.1f} us per row")
     print(f"{'output group':<16} {'columns':>7} {'train MSE':>10} {'val MSE':>10} {'mean baseline':>14}")
