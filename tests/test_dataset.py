@@ -65,3 +65,15 @@ def test_mirrored_rows_reflect_the_original(built):
     np.testing.assert_allclose(mirrored[:, 0], original[:, 0], atol=1e-5)  # forward stays
     np.testing.assert_allclose(mirrored[:, 1], -original[:, 1], atol=1e-5)  # left becomes right
     np.testing.assert_allclose(mirrored[:, 2], original[:, 2], atol=1e-5)  # height stays
+
+
+def test_empty_or_unlabelled_library_is_a_clear_error(cmu, tmp_path):
+    from addon.core.errors import CourtsideError
+    from addon.core.sidecar import write_sidecar
+
+    with pytest.raises(CourtsideError, match="no mocap files"):
+        build_dataset(DatasetSettings(paths=[str(tmp_path)]))
+    (tmp_path / "06_02.bvh").write_bytes((cmu / "06_02.bvh").read_bytes())
+    write_sidecar(tmp_path / "06_02.courtside.json", {"labels": {"edited": True, "segments": []}})
+    with pytest.raises(CourtsideError, match="06_02.bvh: clip has no action labels"):
+        build_dataset(DatasetSettings(paths=[str(tmp_path)], require_labels=True))
