@@ -9,7 +9,7 @@ import bpy
 # "addon" when registered from the source tree, "bl_ext.user_default.courtside" when installed.
 ADDON_ID = __package__.rpartition(".")[0]
 
-DEFAULTS = SimpleNamespace(sidecar_folder="", trainer_python="")
+DEFAULTS = SimpleNamespace(sidecar_folder="", trainer_python="", user_presets_folder="")
 
 
 class COURTSIDE_AddonPreferences(bpy.types.AddonPreferences):
@@ -29,9 +29,18 @@ class COURTSIDE_AddonPreferences(bpy.types.AddonPreferences):
         default=DEFAULTS.trainer_python,
     )
 
+    user_presets_folder: bpy.props.StringProperty(
+        name="User Presets Folder",
+        description="Folder for user style presets when Courtside is not installed as an extension "
+                    "(installed: the extension's user folder); empty: a temporary folder",
+        subtype='DIR_PATH',
+        default=DEFAULTS.user_presets_folder,
+    )
+
     def draw(self, context):
         self.layout.prop(self, "sidecar_folder")
         self.layout.prop(self, "trainer_python")
+        self.layout.prop(self, "user_presets_folder")
 
 
 def get_prefs(context=None):

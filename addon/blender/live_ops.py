@@ -1,0 +1,276 @@
+"""The live operators: `courtside.live_start` (modal, a 30 Hz window timer, ESC / right click to stop),
+`courtside.live_stop`, `courtside.live_record` and `courtside.live_bake_recording` (UNDO).
+
+The modal operator only polls input, ticks the `LiveSession` (which calls `Controller.step` and writes
+the pose) and shows the timing; everything else is in `live_session`, which the tests drive headless.
+"""
+from __future__ import annotations
+
+import bpy
+
+from ..core.errors import CourtsideError
+from . import live_session, network_ui
+from .live_session import Character, LiveSession
+
+# Keys the live session uses (Blender event types); every other key passes through to Blender.
+LIVE_KEYS = frozenset({
+    "W", "A", "S", "D", "Q", "E", "R", "T", "H", "F", "SPACE",
+    "UP_ARROW", "DOWN_ARROW", "LEFT_ARROW", "RIGHT_ARROW",
+    "LEFT_SHIFT", "RIGHT_SHIFT", "LEFT_CTRL", "RIGHT_CTRL",
+})
+STOP_KEYS = frozenset({"ESC", "RIGHTMOUSE"})
+RECORD_KEY = "R"  # with Shift
+
+_state = {"session": None, "last": None, "stop": False}
+
+
+def active_session() -> LiveSession | None:
+    session = _state["session"]
+    return session if session is not None and session.running else None
+
+
+def last_session() -> LiveSession | None:
+    """The running session, else the one that ran last (its recording can still be baked)."""
+    return _state["session"] or _state["last"]
+
+
+def _armatures(context):
+    return [o for o in context.selected_objects if o.type == 'ARMATURE']
+
+
+def user_styles_folder(create: bool = False):
+    from .live_ui import user_styles_folder as folder  # noqa: PLC0415
+    return folder(create)
+
+
+def characters_from_context(context) -> list[Character]:
+    out = []
+    for obj in _armatures(context):
+        live = getattr(obj, "courtside_live", None)
+        if live is None:
+            out.append(Character(obj))
+            continue
+        style = live.style if live.style not in ("", "NONE") else None
+        out.append(Character(obj, source=live.source, gamepad_slot=live.gamepad_slot, rig=live.rig, style=style))
+    return out
+
+
+def scene_bundle(context):
+    """The scene's network, loading the default one when none is loaded."""
+    bundle = network_ui.active_bundle(context.scene)
+    if bundle is None:
+        path = network_ui.default_network_path()
+        if path is None:
+            raise CourtsideError("no network is loaded and no default network is installed")
+        bundle = network_ui.load_into_scene(context, path, is_default=True)
+    return bundle
+
+
+def start_session(context) -> LiveSession:
+    if active_session() is not None:
+        raise CourtsideError("a live session is already running (ESC stops it)")
+    session = LiveSession(scene_bundle(context), characters_from_context(context), scene=context.scene,
+                          user_styles=user_styles_folder())
+    session.start()
+    _state.update(session=session, stop=False)
+    return session
+
+
+def _set_header(context, text) -> None:
+    area = getattr(context, "area", None)
+    if area is not None:
+        try:
+            area.header_text_set(text)
+        except (AttributeError, RuntimeError):
+            pass
+    workspace = getattr(context, "workspace", None)
+    if workspace is not None:
+        try:
+            workspace.status_text_set(text)
+        except (AttributeError, RuntimeError, TypeError):
+            pass
+
+
+def _publish(context, session) -> None:
+    wm = getattr(context, "window_manager", None)
+    props = getattr(wm, "courtside_live", None) if wm is not None else None
+    if props is None:
+        return
+    i, c, p = session.mean_ms()
+    props.ms_input, props.ms_network, props.ms_pose = i, c, p
+    props.ms_total = i + c + p
+    props.status = session.status
+    props.recording = session.recording
+    props.recorded = len(session.recordings[0]) if session.recordings else 0
+    props.running = session.running
+
+
+class COURTSIDE_OT_live_start(bpy.types.Operator):
+    """Drive the selected armatures live with the network (keyboard, gamepad or Control Rig); ESC stops"""
+
+    bl_idname = "courtside.live_start"
+    bl_label = "Start Live"
+    bl_options = {'REGISTER'}  # the live run itself is not undoable; baking the recording is
+
+    @classmethod
+    def poll(cls, context):
+        if context.scene is None or not hasattr(context.scene, "courtside"):
+            return False
+        if active_session() is not None:
+            cls.poll_message_set("A live session is already running")
+            return False
+        if not _armatures(context):
+            cls.poll_message_set("Select the armature(s) to drive")
+            return False
+        network = context.scene.courtside.network
+        if not (network.filepath or network.is_default) and network_ui.default_network_path() is None:
+            cls.poll_message_set("Load a network first")
+            return False
+        return True
+
+    def invoke(self, context, event):
+        try:
+            self._session = start_session(context)
+        except CourtsideError as error:
+            self.report({'ERROR'}, str(error))
+            return {'CANCELLED'}
+        wm = context.window_manager
+        self._timer = wm.event_timer_add(live_session.STEP_S, window=context.window)
+        wm.modal_handler_add(self)
+        _set_header(context, self._session.header_text())
+        _publish(context, self._session)
+        return {'RUNNING_MODAL'}
+
+    def execute(self, context):  # from a script or a test: start without the modal loop
+        try:
+            start_session(context)
+        except CourtsideError as error:
+            self.report({'ERROR'}, str(error))
+            return {'CANCELLED'}
+        return {'FINISHED'}
+
+    def modal(self, context, event):
+        session = self._session
+        if _state["stop"] or not session.running:
+            return self._finish(context)
+        kind, value = event.type, event.value
+        if kind in STOP_KEYS and value == 'PRESS':
+            return self._finish(context)
+        if kind == 'TIMER':
+            if getattr(event, "timer", None) not in (None, self._timer) and self._timer is not None:
+                return {'PASS_THROUGH'}  # another operator's timer
+            try:
+                session.tick(live_session.STEP_S)
+            except Exception as error:  # noqa: BLE001 - a live run must end cleanly, with a report
+                self.report({'ERROR'}, f"Live session stopped: {error}")
+                return self._finish(context)
+            _set_header(context, session.header_text())
+            _publish(context, session)
+            area = getattr(context, "area", None)
+            if area is not None:
+                area.tag_redraw()
+            return {'PASS_THROUGH'}
+        if kind == RECORD_KEY and getattr(event, "shift", False):
+            if value == 'PRESS':
+                self.report({'INFO'}, "Recording" if session.toggle_record() else "Recording paused")
+            return {'RUNNING_MODAL'}
+        if kind in LIVE_KEYS and value in ('PRESS', 'RELEASE'):
+            session.key_event(kind, value == 'PRESS')
+            return {'RUNNING_MODAL'}
+        return {'PASS_THROUGH'}
+
+    def _finish(self, context):
+        session = self._session
+        if self._timer is not None:
+            context.window_manager.event_timer_remove(self._timer)
+            self._timer = None
+        session.stop()
+        _state.update(session=None, last=session, stop=False)
+        _set_header(context, None)
+        _publish(context, session)
+        recorded = len(session.recordings[0]) if session.recordings else 0
+        extra = f", {recorded} frames recorded (Bake Recording keeps them)" if recorded else ""
+        self.report({'INFO'}, f"Live session stopped after {session.ticks} steps, "
+                              f"{session.describe_timing()}{extra}")
+        return {'CANCELLED'}
+
+
+def stop_live() -> None:
+    """Stop the running session now (also used on unregister)."""
+    session = _state["session"]
+    _state["stop"] = True
+    if session is not None and session.running:
+        session.stop()
+        _state.update(last=session)
+
+
+class COURTSIDE_OT_live_stop(bpy.types.Operator):
+    """Stop the live session and restore the armatures' Actions and poses"""
+
+    bl_idname = "courtside.live_stop"
+    bl_label = "Stop Live"
+    bl_options = {'REGISTER'}
+
+    @classmethod
+    def poll(cls, context):
+        return active_session() is not None
+
+    def execute(self, context):
+        session = active_session()
+        stop_live()
+        _publish(context, session)
+        return {'FINISHED'}
+
+
+class COURTSIDE_OT_live_record(bpy.types.Operator):
+    """Start or pause recording the live session's frames (Shift R while live)"""
+
+    bl_idname = "courtside.live_record"
+    bl_label = "Record"
+    bl_options = {'REGISTER'}
+
+    @classmethod
+    def poll(cls, context):
+        return active_session() is not None
+
+    def execute(self, context):
+        session = active_session()
+        self.report({'INFO'}, "Recording" if session.toggle_record() else "Recording paused")
+        _publish(context, session)
+        return {'FINISHED'}
+
+
+class COURTSIDE_OT_live_bake_recording(bpy.types.Operator):
+    """Write the live recording of each character as a new Action "<armature> live <n>" """
+
+    bl_idname = "courtside.live_bake_recording"
+    bl_label = "Bake Recording"
+    bl_options = {'REGISTER', 'UNDO'}
+
+    assign: bpy.props.BoolProperty(name="Assign", default=True,
+                                   description="Make the new Action the armature's active Action")
+
+    @classmethod
+    def poll(cls, context):
+        session = last_session()
+        if session is None or not any(len(r) for r in session.recordings):
+            cls.poll_message_set("Nothing recorded yet (Record, or Shift R while live)")
+            return False
+        return True
+
+    def execute(self, context):
+        session = last_session()
+        if session.running:
+            self.report({'ERROR'}, "Stop the live session before baking its recording")
+            return {'CANCELLED'}
+        names = []
+        for i in range(len(session.characters)):
+            action = live_session.write_recording(session, i, assign=self.assign)
+            if action is not None:
+                names.append(action.name)
+        self.report({'INFO'}, f"Baked {', '.join(names)}")
+        return {'FINISHED'}
+
+
+classes = (COURTSIDE_OT_live_start, COURTSIDE_OT_live_stop, COURTSIDE_OT_live_record,
+           COURTSIDE_OT_live_bake_recording)

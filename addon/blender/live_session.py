@@ -1,0 +1,413 @@
+"""A live synthesis session: N armatures driven by one batched Controller, no modal or timer inside.
+
+`LiveSession(bundle, [Character(armature, source, ...), ...]).start()` checks every armature
+against the network's skeleton, takes their Actions off (kept for `stop()`), and builds one
+`core.controller.Controller` for all characters. Each `tick(dt)`:
+
+ 1. input: per character, its control source becomes `Controls`: the keyboard (the set of held key
+    names in `session.pressed`, fed by the modal operator, `core.control_mapping.map_keyboard`), a
+    gamepad slot (`addon.devices.GamepadManager`, polled once per tick; no pad = neutral input and
+    a status message), or a Control Rig (its F-curves evaluated at the session's frame);
+ 2. controller: one `Controller.step(dt, [controls...])` for every character;
+ 3. pose write: `core.bonespace.pose_basis` with each armature's rest, written with
+    `pose.bones.foreach_set` (rotation_quaternion, location), and each character's ball sphere.
+The milliseconds of each part are kept (`timings`, a running mean in `mean_ms`). With `recording`
+on, every tick's result (rotations, root translation, ball) is kept per character, and
+`write_recording` turns it into a new Action. `stop()` restores each armature's Action, pose,
+rotation modes and the scene frame.
+"""
+from __future__ import annotations
+
+import time
+from collections import deque
+from dataclasses import dataclass, field
+
+import bpy
+import numpy as np
+
+from ..core import quat
+from ..core.bonespace import pose_basis
+from ..core.control_mapping import Controls, GamepadMapper, KeyboardMapper, normalise_keys
+from ..core.controller import Controller
+from ..core.errors import CourtsideError
+from ..core.skeleton import Skeleton
+from . import anim, ball_object, control_rig
+from .convert import MOVING_BONE_M, _object_transform, rest_pose
+
+KEYBOARD, GAMEPAD, RIG = 'KEYBOARD', 'GAMEPAD', 'RIG'
+SOURCES = (KEYBOARD, GAMEPAD, RIG)
+STEP_S = 1.0 / 30.0
+
+
+@dataclass
+class Character:
+    """One live character: its armature, where its controls come from and its style preset."""
+
+    armature: object
+    source: str = KEYBOARD
+    gamepad_slot: int = 0
+    rig: object = None
+    style: str | None = None
+
+
+@dataclass
+class Recording:
+    """Per tick: local rotations (J, 4), root translation (3,), ball (3,)."""
+
+    rotations: list = field(default_factory=list)
+    roots: list = field(default_factory=list)
+    balls: list = field(default_factory=list)
+
+    def __len__(self):
+        return len(self.rotations)
+
+
+@dataclass
+class _Saved:
+    action: object
+    slot: object
+    rotation_modes: list
+    quaternions: np.ndarray
+    locations: np.ndarray
+    rotations_euler: np.ndarray
+    scales: np.ndarray
+
+
+def skeleton_from_armature(obj, names) -> Skeleton:
+    """The character's skeleton (Clip conventions, metres in the world) from an armature's rest,
+    joints in `names` order; a CourtsideError naming what differs when it is not the network's."""
+    bones = obj.data.bones
+    missing = [n for n in names if bones.get(n) is None]
+    if missing:
+        raise CourtsideError(
+            f"armature '{obj.name}' does not match the network's skeleton: it lacks {len(missing)} of the "
+            f"network's {len(names)} bones ({', '.join(missing[:4])}{', ...' if len(missing) > 4 else ''})")
+    index = {n: i for i, n in enumerate(names)}
+    parents = []
+    for n in names:
+        parent = bones[n].parent
+        while parent is not None and parent.name not in index:
+            parent = parent.parent
+        parents.append(index[parent.name] if parent is not None else -1)
+    expected = _network_parents.get(tuple(names))
+    if expected is not None and list(expected) != parents:
+        wrong = next(n for n, a, b in zip(names, parents, expected) if a != b)
+        raise CourtsideError(f"armature '{obj.name}' does not match the network's skeleton: bone '{wrong}' "
+                             "has another parent")
+    _, scale, _ = _object_transform(obj)
+    heads = np.array([bones[n].head_local for n in names], dtype=np.float64) * scale
+    parents_a = np.array(parents)
+    offsets = heads - np.where(parents_a[:, None] >= 0, heads[np.maximum(parents_a, 0)], 0.0)
+    tails = np.full_like(heads, np.nan)
+    for j, n in enumerate(names):
+        if not any(c.name in index for c in bones[n].children):
+            tails[j] = (np.array(bones[n].tail_local) - np.array(bones[n].head_local)) * scale
+    return Skeleton(list(names), parents, offsets, tails)
+
+
+_network_parents: dict = {}  # bone names -> parents of the network's own skeleton (when known)
+
+
+def _remember_network_skeleton(bundle) -> None:
+    meta = bundle.metadata.get("skeleton") or {}
+    if "parents" in meta and "names" in meta:
+        _network_parents[tuple(meta["names"])] = list(meta["parents"])
+
+
+class LiveSession:
+    """Live synthesis on armatures; see the module docstring. Not thread-safe: main thread only."""
+
+    def __init__(self, bundle, characters, scene=None, user_styles=None, gamepads=None, settings=None):
+        if not characters:
+            raise CourtsideError("select at least one armature for a live session")
+        self.bundle = bundle
+        self.characters = [c if isinstance(c, Character) else Character(c) for c in characters]
+        self.scene = scene or bpy.context.scene
+        self.user_styles = user_styles
+        self.settings = settings
+        self.pressed: set = set()
+        self.recording = False
+        self.recordings: list[Recording] = []
+        self.timings = deque(maxlen=90)  # (input, controller, pose) ms per tick
+        self.ticks = 0
+        self.status = ""
+        self.running = False
+        self._gamepads = gamepads  # a GamepadManager (made when a character needs one)
+        self.controller = None
+        self.results = None
+
+    # -- start / stop ------------------------------------------------------------------------------------
+    def start(self) -> "LiveSession":
+        names = tuple(self.bundle.skeleton_names)
+        _remember_network_skeleton(self.bundle)
+        seen = set()
+        for c in self.characters:
+            obj = c.armature
+            if obj is None or obj.type != 'ARMATURE':
+                raise CourtsideError(f"'{getattr(obj, 'name', obj)}' is not an armature")
+            if obj.name in seen:
+                raise CourtsideError(f"armature '{obj.name}' is given twice")
+            seen.add(obj.name)
+            if c.source not in SOURCES:
+                raise CourtsideError(f"unknown control source '{c.source}' (one of {', '.join(SOURCES)})")
+            if c.source == RIG and not control_rig.is_control_rig(c.rig):
+                raise CourtsideError(f"armature '{obj.name}' uses a Control Rig but none is set")
+        skeletons = [skeleton_from_armature(c.armature, names) for c in self.characters]
+        self.skeleton = skeletons[0]
+        self._rest = []
+        for c in self.characters:
+            rest_rot, rest_head = rest_pose(c.armature, names)
+            self._rest.append((rest_rot, rest_head, _object_transform(c.armature)))
+        self._pose_order = []
+        for c in self.characters:
+            pose_bones = c.armature.pose.bones
+            self._pose_order.append(np.array([pose_bones.find(n) for n in names]))
+        positions = self._start_positions()
+        styles = [c.style or None for c in self.characters]
+        self.controller = Controller(self.bundle, self.skeleton, characters=len(self.characters),
+                                     style=styles, user_styles=self.user_styles, settings=self.settings,
+                                     positions=positions)
+        self._keyboards = [KeyboardMapper() for _ in self.characters]
+        self._pads = [GamepadMapper() for _ in self.characters]
+        self._rigs = [control_rig.RigSampler(c.rig) if c.source == RIG else None for c in self.characters]
+        if any(c.source == GAMEPAD for c in self.characters) and self._gamepads is None:
+            from ..devices.manager import GamepadManager  # noqa: PLC0415 - only when a pad is used
+            slots = max(c.gamepad_slot for c in self.characters if c.source == GAMEPAD) + 1
+            self._gamepads = GamepadManager(slots=max(slots, 1))
+        self.start_frame = self.scene.frame_current
+        self._fps = control_rig.scene_fps(self.scene)
+        self._saved = [self._save(c.armature) for c in self.characters]
+        for c in self.characters:
+            anim_data = c.armature.animation_data
+            if anim_data is not None:
+                anim_data.action = None  # the live pose must not be overwritten by the Action
+            for pose_bone in c.armature.pose.bones:
+                pose_bone.rotation_mode = 'QUATERNION'
+        self.balls = [self._ball_object(c.armature) for c in self.characters]
+        self.recordings = [Recording() for _ in self.characters]
+        self.results = self.controller.results()
+        self._write(self.results)
+        self.running = True
+        self.status = self._describe_sources()
+        return self
+
+    def _start_positions(self):
+        """Each character starts under its armature's origin; coinciding ones 1.5 m apart."""
+        out = []
+        for c in self.characters:
+            p = np.array(c.armature.matrix_world.translation, dtype=float)
+            p[2] = 0.0
+            while any(np.linalg.norm(p[:2] - q[:2]) < 0.5 for q in out):
+                p[1] += 1.5
+            out.append(p)
+        return np.array(out)
+
+    def _ball_object(self, armature):
+        name = f"{armature.name} Live Ball"
+        obj = bpy.data.objects.get(name)
+        if obj is None:
+            obj = ball_object.new_ball(self.scene, name)
+        if obj.animation_data is not None:
+            obj.animation_data.action = None
+        return obj
+
+    @staticmethod
+    def _save(obj) -> _Saved:
+        anim_data = obj.animation_data
+        bones = obj.pose.bones
+        n = len(bones)
+        arrays = {}
+        for attr, width in (("rotation_quaternion", 4), ("location", 3), ("rotation_euler", 3), ("scale", 3)):
+            flat = np.empty(n * width, dtype=np.float32)
+            bones.foreach_get(attr, flat)
+            arrays[attr] = flat
+        return _Saved(action=anim_data.action if anim_data is not None else None,
+                      slot=getattr(anim_data, "action_slot", None) if anim_data is not None else None,
+                      rotation_modes=[b.rotation_mode for b in bones], quaternions=arrays["rotation_quaternion"],
+                      locations=arrays["location"], rotations_euler=arrays["rotation_euler"],
+                      scales=arrays["scale"])
+
+    def stop(self) -> None:
+        """Put every armature back as it was: Action (and slot), pose, rotation modes; the scene frame."""
+        if not self.running:
+            return
+        self.running = False
+        for c, saved in zip(self.characters, self._saved):
+            obj = c.armature
+            try:
+                bones = obj.pose.bones
+            except ReferenceError:  # the armature was deleted during the session
+                continue
+            for bone, mode in zip(bones, saved.rotation_modes):
+                bone.rotation_mode = mode
+            bones.foreach_set("rotation_quaternion", saved.quaternions)
+            bones.foreach_set("location", saved.locations)
+            bones.foreach_set("rotation_euler", saved.rotations_euler)
+            bones.foreach_set("scale", saved.scales)
+            if saved.action is not None:
+                anim.assign_action(obj, saved.action)
+                if saved.slot is not None and hasattr(obj.animation_data, "action_slot"):
+                    obj.animation_data.action_slot = saved.slot
+            obj.update_tag()
+        self.scene.frame_set(self.start_frame)
+        if self._gamepads is not None:
+            self._gamepads.close()
+
+    # -- the tick ---------------------------------------------------------------------------------------
+    @property
+    def frame(self) -> float:
+        """The scene frame the session is at (Control Rigs are sampled here): 30 ticks a second."""
+        return self.start_frame + self.ticks * STEP_S * self._fps
+
+    def controls(self, dt: float) -> list[Controls]:
+        """Every character's controls for this tick (polls the gamepads once)."""
+        states = self._gamepads.poll() if self._gamepads is not None else None
+        out, notes = [], []
+        for i, c in enumerate(self.characters):
+            if c.source == KEYBOARD:
+                out.append(self._keyboards[i].step(self.pressed, dt))
+            elif c.source == GAMEPAD:
+                state = states[c.gamepad_slot] if states and c.gamepad_slot < len(states) else None
+                if state is None or not state.connected:
+                    from ..core.control_mapping import GamepadState  # noqa: PLC0415
+                    state = GamepadState.neutral(connected=False)
+                    why = self._gamepads.status if self._gamepads is not None else ""
+                    notes.append(f"{c.armature.name}: no gamepad in slot {c.gamepad_slot + 1}, neutral input"
+                                 + (f" ({why})" if why else ""))
+                out.append(self._pads[i].step(state, dt))
+            else:
+                out.append(self._rigs[i].controls(self.frame, dt))
+        self.status = "; ".join(notes) if notes else self._describe_sources()
+        return out
+
+    def tick(self, dt: float = STEP_S) -> list:
+        """One step of every character: input -> controller -> pose. Returns the StepResults."""
+        if not self.running:
+            raise CourtsideError("the live session is not running")
+        t0 = time.perf_counter()
+        controls = self.controls(dt)
+        t1 = time.perf_counter()
+        self.results = self.controller.step(dt, controls)
+        t2 = time.perf_counter()
+        self._write(self.results)
+        t3 = time.perf_counter()
+        self.ticks += 1
+        if self.recording:
+            for rec, r in zip(self.recordings, self.results):
+                rec.rotations.append(np.array(r.rotations, dtype=np.float64))
+                rec.roots.append(np.array(r.root_translation, dtype=np.float64))
+                rec.balls.append(np.array(r.ball, dtype=np.float64))
+        self.timings.append(((t1 - t0) * 1e3, (t2 - t1) * 1e3, (t3 - t2) * 1e3))
+        return self.results
+
+    def _translations(self, roots: np.ndarray) -> np.ndarray:
+        """(..., J, 3) local translations: the skeleton's offsets, the root's world translation."""
+        offsets = np.broadcast_to(self.skeleton.offsets, roots.shape[:-1] + self.skeleton.offsets.shape).copy()
+        offsets[..., self.skeleton.parents < 0, :] = roots[..., None, :]
+        return offsets
+
+    def _basis(self, i, rotations, roots):
+        rest_rot, rest_head, world = self._rest[i]
+        return pose_basis(self.skeleton.parents, rotations, self._translations(roots), rest_rot, rest_head, world)
+
+    def _write(self, results) -> None:
+        for i, (c, r) in enumerate(zip(self.characters, results)):
+            rot, loc = self._basis(i, np.asarray(r.rotations)[None], np.asarray(r.root_translation)[None])
+            bones = c.armature.pose.bones
+            n = len(bones)
+            order = self._pose_order[i]
+            q = np.tile(np.array([1.0, 0.0, 0.0, 0.0], dtype=np.float32), (n, 1))
+            t = np.zeros((n, 3), dtype=np.float32)
+            q[order] = rot[0]
+            t[order] = loc[0]
+            if not (np.isfinite(q).all() and np.isfinite(t).all()):
+                self.status = f"{c.armature.name}: the controller gave a non-finite pose; skipped"
+                continue
+            bones.foreach_set("rotation_quaternion", q.ravel())
+            bones.foreach_set("location", t.ravel())
+            c.armature.update_tag()
+            ball = self.balls[i]
+            if ball is not None and np.isfinite(r.ball).all():
+                ball.location = [float(v) for v in r.ball]
+
+    # -- reporting --------------------------------------------------------------------------------------
+    def mean_ms(self) -> tuple[float, float, float]:
+        """Mean (input, controller, pose write) milliseconds per tick over the last ticks."""
+        if not self.timings:
+            return (0.0, 0.0, 0.0)
+        return tuple(float(v) for v in np.mean(np.array(self.timings), axis=0))
+
+    def describe_timing(self) -> str:
+        i, c, p = self.mean_ms()
+        return f"{i + c + p:.1f} ms/step (input {i:.1f}, network {c:.1f}, pose {p:.1f})"
+
+    def _describe_sources(self) -> str:
+        parts = []
+        for c in self.characters:
+            if c.source == GAMEPAD:
+                parts.append(f"{c.armature.name}: gamepad {c.gamepad_slot + 1}")
+            elif c.source == RIG:
+                parts.append(f"{c.armature.name}: rig '{c.rig.name}'")
+            else:
+                parts.append(f"{c.armature.name}: keyboard")
+        return ", ".join(parts)
+
+    def header_text(self) -> str:
+        rec = f"  REC {len(self.recordings[0])}" if self.recording and self.recordings else ""
+        return f"Courtside live: {self.describe_timing()}  |  {self.status}{rec}  |  ESC / right click: stop, Shift R: record"
+
+    # -- keys from the modal operator --------------------------------------------------------------------
+    def key_event(self, key: str, pressed: bool) -> None:
+        name = next(iter(normalise_keys([key])))
+        if pressed:
+            self.pressed.add(name)
+        else:
+            self.pressed.discard(name)
+
+    # -- recording -> Action -----------------------------------------------------------------------------
+    def toggle_record(self) -> bool:
+        self.recording = not self.recording
+        return self.recording
+
+
+def recording_action_name(armature) -> str:
+    n = 1
+    while bpy.data.actions.get(f"{armature.name} live {n}") is not None:
+        n += 1
+    return f"{armature.name} live {n}"
+
+
+def write_recording(session: LiveSession, index: int = 0, start_frame: int | None = None, assign: bool = False):
+    """A new Action "<armature> live <n>" with the recorded frames of character `index`, keyed at
+    every recorded frame from `start_frame` (default: the session's start frame), 30 frames a second of
+    session time mapped to the scene's rate one to one (one key per tick). None when nothing was recorded."""
+    rec = session.recordings[index] if index < len(session.recordings) else None
+    if rec is None or not len(rec):
+        return None
+    character = session.characters[index]
+    obj = character.armature
+    rotations = quat.make_continuous(np.stack(rec.rotations))
+    roots = np.stack(rec.roots)
+    names = session.skeleton.names
+    rest_rot, rest_head = rest_pose(obj, names)
+    rot, loc = pose_basis(session.skeleton.parents, rotations, session._translations(roots), rest_rot, rest_head,
+                          _object_transform(obj))
+    moving = (np.abs(loc).max(axis=0).max(axis=-1) > MOVING_BONE_M) | (session.skeleton.parents < 0)
+    channels = []
+    for j, bone in enumerate(names):
+        path = f'pose.bones["{bpy.utils.escape_identifier(bone)}"]'
+        if moving[j]:
+            channels.append((f"{path}.location", bone, loc[:, j]))
+        channels.append((f"{path}.rotation_quaternion", bone, rot[:, j]))
+    action, container = anim.new_action(recording_action_name(obj))
+    start = session.start_frame if start_frame is None else start_frame
+    frames = np.arange(start, start + len(rec), dtype=np.float32)
+    anim.write_channels(container, channels, frames)
+    action["courtside_live_ball"] = np.stack(rec.balls).ravel().tolist()
+    if assign:
+        anim.assign_action(obj, action)
+    return action
+
+
+__all__ = ["LiveSession", "Character", "Recording", "write_recording", "skeleton_from_armature",
+           "KEYBOARD", "GAMEPAD", "RIG", "SOURCES", "STEP_S"]
