@@ -1,0 +1,524 @@
+"""The run-time controller: numpy network = torch, inputs built as the dataset builds them, batching,
+long random runs, styles, the ball, foot locking, control presets, `courtside synthesize`.
+
+A tiny bundle (2 experts, hidden 32) is trained once from two CMU clips; the tests that need a
+network that has really learned (responsiveness, foot skating) use presets/models/default.npz and
+are skipped while it is not there.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import shutil
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from addon.core import network, quat
+from addon.core.bundle import load_bundle
+from addon.core.control_curves import (CHANNEL_NAMES, control_presets, curves_from_json, load_control_preset,
+                                       read_control_preset)
+from addon.core.control_mapping import Controls
+from addon.core.controller import (CONTROL_CHANNELS, Controller, ControllerSettings, Runtime, control_values,
+                                   foot_skating, responsiveness, rotations_from_axes)
+from addon.core.errors import CourtsideError
+from addon.core.ik import two_bone_ik, apply_two_bone
+from addon.core.library import load_clip
+from addon.core.motion_features import FORWARD_AXIS, UP_AXIS
+from addon.core.styles import Style, StyleNoise, get_style, load_styles, read_style
+
+REPO = Path(__file__).resolve().parents[1]
+DEFAULT = REPO / "presets" / "models" / "default.npz"
+DT = 1.0 / 30.0
+
+
+# -- fixtures ------------------------------------------------------------------------------------------
+
+@pytest.fixture(scope="session")
+def tiny(tmp_path_factory, cmu):
+    """(bundle, skeleton): a tiny network trained for two epochs on 06_02 and 06_03."""
+    from courtside.cli import main
+
+    library = tmp_path_factory.mktemp("library")
+    for name in ("06_02.bvh", "06_03.bvh"):
+        shutil.copy(cmu / name, library / name)
+    out = tmp_path_factory.mktemp("tiny")
+    code = main(["train", "--library", str(library), "--out", str(out), "--epochs", "2", "--experts", "2",
+                 "--hidden", "32,32", "--gating-hidden", "16,16", "--control-epochs", "1", "--threads", "1",
+                 "--no-progress"])
+    assert code == 0
+    return load_bundle(out / "model.npz"), load_clip(cmu / "06_02.bvh").skeleton
+
+
+@pytest.fixture(scope="session")
+def default(cmu):
+    if not DEFAULT.is_file():
+        pytest.skip(f"{DEFAULT.relative_to(REPO)} is not there yet")
+    return load_bundle(DEFAULT), load_clip(cmu / "06_02.bvh").skeleton
+
+
+def settled(bundle, skeleton, **kw):
+    kw.setdefault("positions", [[0.0, 0.0, 0.0]] * kw.get("characters", 1))
+    return Controller(bundle, skeleton, **kw)
+
+
+# -- the network ---------------------------------------------------------------------------------------
+
+def torch_model(bundle):
+    import torch
+
+    from training.model import MixtureOfExperts
+
+    L = bundle.layout
+    motion, gating = bundle.layers("motion"), bundle.layers("gating")
+    model = MixtureOfExperts(L.input_size, L.gating_size, L.output_size, bundle.experts,
+                             [w.shape[2] for w, _ in motion[:-1]], [w.shape[1] for w, _ in gating[:-1]], dropout=0.0)
+    with torch.no_grad():
+        for layer, (w, b) in zip(model.gating.layers, gating):
+            layer.weight.copy_(torch.from_numpy(w.T))
+            layer.bias.copy_(torch.from_numpy(b))
+        for layer, (w, b) in zip(model.motion.layers, motion):
+            layer.weight.copy_(torch.from_numpy(w).permute(1, 0, 2))
+            layer.bias.copy_(torch.from_numpy(b))
+    return model.eval()
+
+
+def test_numpy_runtime_equals_torch_forward(tiny):
+    import torch
+
+    bundle, _ = tiny
+    rng = np.random.default_rng(0)
+    x = rng.normal(size=(1000, bundle.layout.input_size)).astype(np.float32)
+    g = rng.normal(size=(1000, bundle.layout.gating_size)).astype(np.float32)
+    with torch.no_grad():
+        expected = torch_model(bundle)(torch.from_numpy(x), torch.from_numpy(g)).numpy()
+    runtime = Runtime(bundle)
+    batched = runtime.forward(x, g)
+    assert np.abs(batched - expected).max() < 1e-4
+    single = np.concatenate([runtime.forward(x[i:i + 1], g[i:i + 1]) for i in range(0, 1000, 97)])
+    assert np.abs(single - expected[::97]).max() < 1e-4
+    assert np.abs(batched - network.forward(bundle, x, g)).max() < 1e-4
+
+
+def test_rotations_from_axes_invert_the_posture_features(cmu):
+    clip = load_clip(cmu / "06_02.bvh")
+    g_rot, _ = clip.world()
+    g_rot = g_rot[::25]
+    got = rotations_from_axes(quat.rotate(g_rot, FORWARD_AXIS), quat.rotate(g_rot, UP_AXIS))
+    assert quat.angle_between(got, g_rot).max() < 1e-6
+
+
+# -- inputs and outputs are the dataset's -------------------------------------------------------------------
+
+def test_replaying_dataset_outputs_rebuilds_the_dataset_inputs(tiny, cmu):
+    """Fed the dataset's own outputs Y[t] instead of the network's, the controller's next inputs are
+    the dataset's X[t + 1] and G[t + 1]: the runtime builds every column as training/dataset.py does."""
+    from addon.core.analysis import analyze_clip
+    from training.dataset import variant_features
+
+    bundle, skeleton = tiny
+    clip = load_clip(cmu / "06_02.bvh")
+    X, G, Y = variant_features(analyze_clip(clip, {}), bundle.layout, 30.0, 0, False)
+    # No posture blend, no foot locking, no root fade, no ball-floor snapping: the raw outputs.
+    settings = ControllerSettings(posture_blend=1.0, foot_ik=False, warmup_s=0.0, stand_fade_from=1.0,
+                                  ball_contact_threshold=1e9)
+    controller = Controller(bundle, skeleton, settings=settings, inputs=(X[0], G[0]), positions=[[0, 0, 0]])
+    L = bundle.layout
+    worst = {}
+    for t in range(len(X) - 32):
+        controller.apply_outputs(Y[t].astype(float)[None])
+        if t + 1 < 30:  # the first second of history was interpolated from X[0]'s keys
+            continue
+        x, g = controller.build_inputs()
+        for block in L.inputs:
+            error = np.abs(x[0, block.slice] - X[t + 1, block.slice]).max()
+            worst[block.name] = max(worst.get(block.name, 0.0), error)
+        worst["gating"] = max(worst.get("gating", 0.0), np.abs(g[0] - G[t + 1]).max())
+    for name in ("control", "posture", "contacts", "opponent_weights", "opponent", "opponent_distances", "gating"):
+        assert worst[name] < 1e-5, (name, worst[name])
+    # The ball keys differ only by the capture floor's tilt (the runtime's floor is level).
+    assert worst["ball"] < 0.02, worst["ball"]
+
+
+def test_control_values_read_dicts_controls_and_arrays():
+    c = Controls(move_x=0.5, move_y=-0.25, turn=0.1, dribble_y=-1.0, shoot=1.0)
+    from_controls = control_values(c)
+    from_dict = control_values({"move_x": 0.5, "move_y": -0.25, "turn": 0.1, "dribble_y": -1.0, "shoot": 1.0})
+    np.testing.assert_array_equal(from_controls, from_dict)
+    np.testing.assert_array_equal(control_values(from_dict), from_dict)
+    neutral = control_values(None)
+    assert neutral[CONTROL_CHANNELS.index("dribble_height")] == 0.5 and neutral.sum() == 1.0
+    assert CONTROL_CHANNELS == CHANNEL_NAMES
+
+
+def test_a_turn_given_per_step_equals_the_same_turn_rate(tiny):
+    bundle, skeleton = tiny
+    by_rate, by_delta = settled(bundle, skeleton), settled(bundle, skeleton)
+    for _ in range(45):
+        a = by_rate.step(DT, {"move_x": 0.5, "turn": 1 / 3})[0]
+        b = by_delta.step(DT, Controls.from_dict({"move_x": 0.5, "turn": 1 / 3}))[0]
+    assert np.abs(by_rate.heading - by_delta.heading).max() < 1e-9
+    np.testing.assert_allclose(a.positions, b.positions, atol=1e-6)
+    assert math.degrees(by_rate.heading[0]) == pytest.approx(45 * 120 / 30, rel=1e-9)
+
+
+def test_time_steps_other_than_a_network_frame(tiny):
+    bundle, skeleton = tiny
+    c = settled(bundle, skeleton)
+    assert c.step(0.01)[0].frame == 0 and c.step(0.01)[0].frame == 0
+    assert c.step(0.0134)[0].frame == 1  # 0.0334 s: one frame, the rest carried over
+    assert c.step(0.1)[0].frame == 4
+
+
+# -- batching -------------------------------------------------------------------------------------------
+
+def test_batched_characters_equal_single_controllers(tiny):
+    bundle, skeleton = tiny
+    styles = [Style("a", 0, 0.0), Style("b", 3, 0.5), Style("c", 7, 0.75)]
+    positions = [[0.0, 0.0, 0.0], [2.0, 1.0, 0.0], [-1.0, 3.0, 0.0]]
+    yaws = [0.0, 1.0, -2.0]
+    controls = [{"move_x": 1.0}, {"move_y": -0.7, "turn": 0.2}, {"move_x": 0.4, "dribble_y": 0.9, "sprint": 1.0}]
+    batched = Controller(bundle, skeleton, characters=3, style=styles, positions=positions, yaws=yaws)
+    singles = [Controller(bundle, skeleton, style=styles[i], positions=[positions[i]], yaws=yaws[i]) for i in range(3)]
+    for _ in range(40):
+        together = batched.step(DT, controls)
+        alone = [s.step(DT, controls[i])[0] for i, s in enumerate(singles)]
+    for a, b in zip(together, alone):
+        np.testing.assert_allclose(a.positions, b.positions, atol=1e-4)
+        assert quat.angle_between(a.rotations, b.rotations).max() < 1e-3
+        np.testing.assert_allclose(a.ball, b.ball, atol=1e-4)
+
+
+# -- long runs ------------------------------------------------------------------------------------------------
+
+def random_controls(rng, seconds):
+    """Piecewise-constant random controls, a new set every 0.5-3 s (neutral, moves, turns, spins,
+    dribble moves, holds and shots all happen)."""
+    frames = int(seconds * 30)
+    out = np.empty((frames, len(CONTROL_CHANNELS)))
+    f = 0
+    while f < frames:
+        span = int(rng.uniform(0.5, 3.0) * 30)
+        v = np.zeros(len(CONTROL_CHANNELS))
+        if rng.random() > 0.2:
+            angle, r = rng.uniform(-np.pi, np.pi), math.sqrt(rng.random())
+            v[0:2] = r * math.cos(angle), r * math.sin(angle)
+        v[2] = rng.uniform(-0.5, 0.5) if rng.random() < 0.4 else 0.0
+        v[3] = float(rng.random() < 0.2)
+        v[4] = rng.choice([-1.0, 1.0]) if rng.random() < 0.05 else 0.0
+        v[5:7] = rng.uniform(-1, 1, 2) if rng.random() < 0.5 else 0.0
+        v[7:9] = rng.uniform(0, 1, 2)
+        v[9] = float(rng.random() < 0.1)
+        v[10] = float(rng.random() < 0.1)
+        out[f:f + span] = v
+        f += span
+    return out
+
+
+def _rss_bytes() -> int:
+    with open("/proc/self/statm") as f:
+        return int(f.read().split()[1]) * 4096
+
+
+def long_run(bundle, skeleton, steps, seed):
+    controller = settled(bundle, skeleton)
+    s = controller.settings
+    values = random_controls(np.random.default_rng(seed), steps / 30 + 3)
+    hips_z = np.empty(steps)
+    extent = np.empty(steps)
+    ball_z = np.empty(steps)
+    torso_gap = np.empty(steps)
+    finite = True
+    rss = None
+    neck = controller._neck
+    for f in range(steps):
+        if f == 2000:
+            rss = _rss_bytes()
+        r = controller.step(DT, values[f])[0]
+        finite &= bool(np.isfinite(r.positions).all() and np.isfinite(r.ball).all()
+                       and np.isfinite(r.rotations).all() and np.isfinite(r.phases).all())
+        hips_z[f] = r.root_translation[2] - r.root[2]
+        extent[f] = np.abs(r.positions - r.root).max()
+        ball_z[f] = r.ball[2]
+        a, b = r.positions[0], r.positions[neck]
+        t = np.clip(np.dot(r.ball - a, b - a) / np.dot(b - a, b - a), 0, 1)
+        torso_gap[f] = np.linalg.norm(r.ball - (a + t * (b - a))) - s.torso_radius - s.ball_radius
+    return dict(finite=finite, hips_z=hips_z, extent=extent, ball_z=ball_z, torso_gap=torso_gap,
+                rss_growth=_rss_bytes() - rss if rss is not None else 0, controller=controller)
+
+
+def test_18000_steps_of_random_control_stay_finite_bounded_and_flat_in_memory(tiny):
+    bundle, skeleton = tiny
+    run = long_run(bundle, skeleton, 18000, seed=1)
+    s = run["controller"].settings
+    assert run["finite"]
+    assert 0.3 < run["hips_z"].min() and run["hips_z"].max() < 2.0, (run["hips_z"].min(), run["hips_z"].max())
+    # A two-epoch network makes odd poses (its hips wander up to a few metres from the root), but
+    # nothing grows without bound; the default network's poses stay within 2.5 m (below).
+    assert run["extent"].max() < 10.0
+    assert run["extent"][-6000:].max() < 2 * run["extent"][:12000].max() + 1.0
+    assert run["ball_z"].min() >= s.ball_radius - 1e-9
+    assert run["torso_gap"].min() > -1e-6
+    assert run["rss_growth"] < 16 * 2 ** 20, run["rss_growth"]
+
+
+def test_default_network_random_run(default):
+    bundle, skeleton = default
+    run = long_run(bundle, skeleton, 2700, seed=2)
+    s = run["controller"].settings
+    assert run["finite"]
+    assert 0.5 < run["hips_z"].min() and run["hips_z"].max() < 1.5
+    assert run["extent"].max() < 2.5
+    assert run["ball_z"].min() >= s.ball_radius - 1e-9 and run["torso_gap"].min() > -1e-6
+
+
+# -- styles ----------------------------------------------------------------------------------------------------
+
+def _motion(bundle, skeleton, style, frames=60):
+    c = settled(bundle, skeleton, style=style)
+    return np.stack([c.step(DT, {"move_x": 0.6, "dribble_y": 0.5})[0].positions for _ in range(frames)])
+
+
+def test_styles_amplitude_zero_is_deterministic_and_seeds_repeat(tiny):
+    bundle, skeleton = tiny
+    plain = _motion(bundle, skeleton, None)
+    np.testing.assert_array_equal(plain, _motion(bundle, skeleton, "steady"))
+    np.testing.assert_array_equal(plain, _motion(bundle, skeleton, Style("zero", 99, 0.0)))
+    lively = _motion(bundle, skeleton, Style("x", 5, 0.5))
+    np.testing.assert_array_equal(lively, _motion(bundle, skeleton, Style("y", 5, 0.5)))
+    other = _motion(bundle, skeleton, Style("z", 6, 0.5))
+    assert np.abs(lively - other).max() > 1e-3
+    assert np.abs(lively - plain).max() > 1e-3
+    loose = _motion(bundle, skeleton, "loose", frames=200)  # crosses two seed blends
+    assert np.isfinite(loose).all()
+    np.testing.assert_array_equal(loose, _motion(bundle, skeleton, "loose", frames=200))
+
+
+def test_style_noise_blends_to_new_seeds_keeping_the_spread():
+    std = np.linspace(0.5, 2.0, 110)
+    fixed = StyleNoise(Style("s", 4, 0.5), std)
+    first = fixed.sample(DT).copy()
+    assert all(np.array_equal(fixed.sample(DT), first) for _ in range(300))
+    blending = StyleNoise(get_style("loose"), std)
+    samples = np.array([blending.sample(DT) for _ in range(30 * 60)])
+    assert not np.array_equal(samples[0], samples[-1])
+    assert np.abs(np.diff(samples, axis=0)).max() < 0.5 * std.max()  # blends, never jumps
+    spread = samples[::45].std(axis=0) / std
+    assert 0.6 < spread.mean() < 1.4
+
+
+def test_style_presets_and_errors(tmp_path):
+    styles = load_styles()
+    assert {"steady", "lively", "loose"} <= set(styles)
+    assert styles["steady"].amplitude == 0 and styles["lively"].amplitude == 0.5
+    assert styles["loose"].amplitude == 0.75 and styles["loose"].blending is not None
+    (tmp_path / "lively.json").write_text(json.dumps({"name": "lively", "seed": 42, "amplitude": 0.3}))
+    assert load_styles(tmp_path)["lively"].seed == 42  # the user's preset wins
+    bad = tmp_path / "bad.json"
+    bad.write_text(json.dumps({"name": "bad", "seed": 1, "amplitude": 9}))
+    with pytest.raises(CourtsideError, match="amplitude") as info:
+        read_style(bad)
+    assert "bad.json" in str(info.value)
+    bad.write_text('{"name": "bad", "sede": 1}')
+    with pytest.raises(CourtsideError, match="sede"):
+        read_style(bad)
+    with pytest.raises(CourtsideError, match="no style preset named 'nope'"):
+        get_style("nope")
+
+
+# -- the ball -------------------------------------------------------------------------------------------------
+
+def test_a_shot_flies_bounces_and_never_goes_below_the_floor(tiny):
+    bundle, skeleton = tiny
+    c = settled(bundle, skeleton)
+    r = c.settings.ball_radius
+    results = [c.step(DT, {"hold": 1.0, "shoot": 1.0 if 10 <= f < 40 else 0.0})[0] for f in range(150)]
+    free = np.array([x.ball_free for x in results])
+    z = np.array([x.ball[2] for x in results])
+    assert free[40:].all()  # released by the wind-up at the latest
+    released = int(np.argmax(free))
+    assert z[released:].max() > 2.0 and z.min() >= r - 1e-9
+    vz = np.diff(z[released:])
+    bounces = np.flatnonzero((vz[:-1] < 0) & (vz[1:] > 0))
+    assert len(bounces) >= 1 and z[released + bounces[0] + 1] < r + 0.1
+    distance = np.linalg.norm(results[-1].ball[:2] - results[-1].root[:2])
+    assert distance > 2.0
+
+
+def test_ball_is_pushed_out_of_the_torso(tiny):
+    bundle, skeleton = tiny
+    c = settled(bundle, skeleton)
+    c.step(DT)
+    hips, neck = c.g_pos[0, 0], c.g_pos[0, c._neck]
+    c.ball_pos[0] = 0.5 * (hips + neck)  # inside the body
+    c._push_out_of_torso()
+    axis = (neck - hips) / np.linalg.norm(neck - hips)
+    d = c.ball_pos[0] - hips
+    assert np.linalg.norm(d - np.dot(d, axis) * axis) == pytest.approx(c.settings.torso_radius + c.settings.ball_radius)
+
+
+# -- feet --------------------------------------------------------------------------------------------------------
+
+def test_two_bone_ik_reaches_the_target_and_keeps_bone_lengths():
+    rng = np.random.default_rng(3)
+    a = np.zeros((200, 3))
+    b = rng.normal(size=(200, 3)) * 0.1 + [0, 0, -0.45]
+    c = b + rng.normal(size=(200, 3)) * 0.1 + [0, 0, -0.42]
+    l1, l2 = np.linalg.norm(b - a, axis=1), np.linalg.norm(c - b, axis=1)
+    direction = rng.normal(size=(200, 3))
+    direction /= np.linalg.norm(direction, axis=1, keepdims=True)
+    target = a + direction * rng.uniform(0.3, 0.95, size=(200, 1)) * (l1 + l2)[:, None]
+    target = np.maximum(target, np.abs(l1 - l2)[:, None] * direction + 1e-3)  # reachable
+    knee, hip = two_bone_ik(a, b, c, target, np.tile([0.0, -1.0, 0.0], (200, 1)))
+    new_b = a + quat.rotate(hip, b - a)
+    new_c = new_b + quat.rotate(quat.multiply(hip, knee), c - b)
+    reachable = np.linalg.norm(target - a, axis=1) > np.abs(l1 - l2) + 1e-3
+    assert np.abs(new_c - target)[reachable].max() < 1e-6
+    np.testing.assert_allclose(np.linalg.norm(new_b - a, axis=1), l1, atol=1e-9)
+    np.testing.assert_allclose(np.linalg.norm(new_c - new_b, axis=1), l2, atol=1e-9)
+    g = np.tile(quat.identity(), (200, 3, 1))
+    apply_two_bone(g, 0, 1, knee, hip)
+    assert quat.angle_between(g[:, 1], quat.multiply(hip, knee)).max() < 1e-6
+
+
+def test_foot_locking_reduces_foot_skating(default):
+    bundle, skeleton = default
+    moves = [lambda f: {"move_x": 1.0 if f > 30 else 0.0, "turn": 0.15 if f > 120 else 0.0},
+             lambda f: {"move_x": 0.5, "dribble_y": 0.8 if (f // 45) % 2 else -0.8},
+             lambda f: {"move_x": 0.7, "turn": 0.33 if 60 < f < 150 else 0.0}]
+    skating = {}
+    for ik in (False, True):
+        total = 0.0
+        for move in moves:
+            c = settled(bundle, skeleton, settings=ControllerSettings(foot_ik=ik))
+            total += foot_skating(np.array([c.step(DT, move(f))[0].feet for f in range(240)]))
+        skating[ik] = total / len(moves)
+    print(f"foot skating without IK {skating[False]:.3f} m/s, with foot locking {skating[True]:.3f} m/s")
+    assert skating[True] < 0.5 * skating[False]
+
+
+def test_responsiveness_of_the_default_network(default):
+    bundle, skeleton = default
+    result = responsiveness(bundle, skeleton)
+    for name, r in result.items():
+        print(name, {k: (round(v, 3) if isinstance(v, float) else v) for k, v in r.items()})
+        assert r["t90"] is not None and r["t90"] < 2.0, (name, r)
+    for name in ("forward", "backward", "sidestep"):
+        assert result[name]["final"] > 0.6 * result[name]["target"], name
+        assert result[name]["drift_deg"] < 20, name
+
+
+# -- control presets ----------------------------------------------------------------------------------------------
+
+def test_control_curves_interpolate_hold_and_step(tmp_path):
+    curves = curves_from_json({"name": "t", "keys": [
+        {"time": 0.0, "move_x": 0.0}, {"time": 1.0, "move_x": 1.0, "shoot": 0.0},
+        {"time": 2.0, "shoot": 0.0}, {"time": 2.0, "shoot": 1.0}, {"time": 3.0, "move_x": 0.5}]})
+    assert curves.duration == 3.0
+    assert curves.sample(0.5)["move_x"] == pytest.approx(0.5)
+    assert curves.sample(2.0)["move_x"] == pytest.approx(0.75)
+    assert curves.sample(10.0)["move_x"] == 0.5 and curves.sample(0.0)["shoot"] == 0.0
+    assert curves.sample(1.999)["shoot"] == 0.0 and curves.sample(2.001)["shoot"] == 1.0
+    assert curves.sample(1.0)["dribble_height"] == 0.5  # never keyed: neutral
+    frames = curves.frames(30.0)
+    assert frames.shape == (90, len(CHANNEL_NAMES))
+
+
+@pytest.mark.parametrize("data, match", [
+    ({"keys": [{"time": 0, "mvoe_x": 1}]}, r"keys\[0\]: unknown control 'mvoe_x'"),
+    ({"keys": [{"time": 0, "move_x": 2}]}, r"keys\[0\].move_x = 2 is outside \[-1, 1\]"),
+    ({"keys": [{"time": 1, "move_x": 0}, {"time": 0.5, "move_x": 1}]}, r"keys\[1\].time 0.5 is earlier"),
+    ({"keys": [{"move_x": 0}]}, r"keys\[0\].time must be a number"),
+    ({"keys": [{"time": 0, "shoot": "yes"}]}, r"keys\[0\].shoot must be a number"),
+    ({"keys": []}, "'keys' must be a non-empty list"),
+    ({"keys": [{"time": 0, "move_x": 0}], "speed": 3}, "unknown top-level key"),
+])
+def test_control_preset_errors_name_the_file_and_key(tmp_path, data, match):
+    path = tmp_path / "broken.json"
+    path.write_text(json.dumps(data))
+    with pytest.raises(CourtsideError, match=match) as info:
+        read_control_preset(path)
+    assert str(path) in str(info.value)
+
+
+def test_invalid_json_names_the_line(tmp_path):
+    path = tmp_path / "broken.json"
+    path.write_text('{"keys": [\n {"time": 0,}\n]}')
+    with pytest.raises(CourtsideError, match=r"broken.json:2: invalid JSON"):
+        read_control_preset(path)
+
+
+def test_shipped_control_presets():
+    presets = control_presets()
+    assert {"dribble_forward", "crossover", "turn", "stop", "shot", "showcase"} <= set(presets)
+    for name in presets:
+        load_control_preset(name)
+    show = load_control_preset("showcase")
+    values = show.frames(30.0)
+    column = {name: values[:, k] for k, name in enumerate(CHANNEL_NAMES)}
+    assert show.duration >= 10.0
+    assert column["move_x"].max() > 0.5  # dribbling forward
+    assert column["dribble_y"].min() < -0.5 and column["dribble_y"].max() > 0.5  # a crossover
+    assert np.degrees(np.sum(column["turn"]) * 2 * np.pi / 30) > 90  # a turn
+    assert column["shoot"].max() == 1.0  # a shot
+
+
+# -- courtside synthesize -------------------------------------------------------------------------------------------
+
+def synthesize_cli(*argv) -> int:
+    from courtside.commands import synthesize
+
+    parser = argparse.ArgumentParser()
+    synthesize.add_arguments(parser)
+    return synthesize.run(parser.parse_args([str(a) for a in argv]))
+
+
+def test_synthesize_writes_a_bvh_that_core_and_blender_read(tiny, tmp_path, cmu):
+    import sys
+
+    sys.path.insert(0, str(Path(__file__).parent))
+    from _blender_subprocess import run_bpy_script
+
+    bundle, _ = tiny
+    out = tmp_path / "cross.bvh"
+    args = ["--controls", "crossover", "--model", bundle.path, "--skeleton", cmu / "06_02.bvh", "--seconds", "3",
+            "--style", "lively", "--out", out, "--quiet"]
+    assert synthesize_cli(*args) == 0
+    first = out.read_bytes()
+    assert synthesize_cli(*args) == 0
+    assert out.read_bytes() == first  # deterministic for a seed
+    clip = load_clip(out, use_sidecar=False)
+    assert clip.frames == 90 and clip.fps == 30.0 and clip.ball_source == "joint:Ball"
+    assert clip.skeleton.names == load_clip(cmu / "06_02.bvh").skeleton.names
+    assert clip.unit_name == "m" and np.isfinite(clip.ball).all()
+    assert clip.ball[:, 2].min() >= 0.12 - 1e-5
+    # What Blender's own importer makes of it: an armature with a Ball bone, at the same place.
+    run = run_bpy_script('''
+import bpy
+def load():
+    result = bpy.ops.import_anim.bvh(filepath=sys.argv[1], rotate_mode='QUATERNION', frame_start=1,
+                                     use_fps_scale=False)
+    obj = bpy.context.object
+    balls = []
+    for frame in (1, 46, 90):
+        bpy.context.scene.frame_set(frame)
+        balls.append(list(obj.matrix_world @ obj.pose.bones["Ball"].head))
+    return {"result": sorted(result), "bones": [b.name for b in obj.data.bones], "balls": balls}
+step("load", load)
+emit()
+''', tmp_path / "blender", str(out))
+    loaded = run.value("load")
+    assert loaded["result"] == ["FINISHED"] and loaded["bones"][-1] == "Ball" and len(loaded["bones"]) == 32
+    np.testing.assert_allclose(loaded["balls"], clip.ball[[0, 45, 89]], atol=1e-4)
+
+
+def test_synthesize_errors(tiny, tmp_path, capsys):
+    bundle, _ = tiny
+    assert synthesize_cli("--controls", "nope", "--model", bundle.path, "--out", tmp_path / "x.bvh") == 1
+    assert "no control preset named 'nope'" in capsys.readouterr().err
+    assert synthesize_cli("--controls", "shot", "--model", tmp_path / "missing.npz", "--out", tmp_path / "x.bvh") == 1
+    assert "no such model bundle" in capsys.readouterr().err
+    assert synthesize_cli("--controls", "shot", "--style", "lively", "--seed", "3", "--out", tmp_path / "x.bvh") == 2
+    assert not (tmp_path / "x.bvh").exists()
