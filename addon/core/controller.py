@@ -51,7 +51,6 @@ from .features import (BALL_CONTROL_RADIUS, BALL_KEYS, CONTROL_PER_KEY, FPS, FUT
 from .control_mapping import TURN_RATE_MAX
 from .ik import apply_two_bone, matrix as _matrix, two_bone_ik
 from .labels import LABELS
-from .motion_features import FORWARD_AXIS, UP_AXIS
 from .skeleton import Skeleton
 from .styles import Style, StyleNoise, get_style
 
@@ -337,7 +336,7 @@ def _wrap(a):
 
 
 def rotations_from_axes(forward: np.ndarray, up: np.ndarray) -> np.ndarray:
-    """World rotations (..., 4) whose bone axes FORWARD_AXIS (-Y) and UP_AXIS (+Z) map onto the given
+    """World rotations (..., 4) whose bone axes motion_features.FORWARD_AXIS (-Y) and UP_AXIS (+Z) map onto the given
     world forward / up vectors (..., 3); up is kept, forward made orthogonal to it."""
     z = _unit(up)
     y = -forward
@@ -415,10 +414,11 @@ class Controller:
             if self.root_joint in self.posture_index else None
         self._legs = []
         for side in ("left", "right"):
-            chain = [self.roles.get(f"{side}_upper_leg"), self.roles.get(f"{side}_lower_leg"), self.roles.get(f"{side}_foot")]
+            chain = [self.roles.get(f"{side}_{part}") for part in ("upper_leg", "lower_leg", "foot")]
             self._legs.append([names.index(n) for n in chain] if all(n in names for n in chain) else None)
-        self._leg_length = [0.0 if c is None else float(np.linalg.norm(self.skeleton.offsets[c[1]])
-                                                        + np.linalg.norm(self.skeleton.offsets[c[2]])) for c in self._legs]
+        offsets = self.skeleton.offsets
+        self._leg_length = [0.0 if c is None else float(np.linalg.norm(offsets[c[1]]) + np.linalg.norm(offsets[c[2]]))
+                            for c in self._legs]
         self._hands = [names.index(self.roles[f"{s}_hand"]) if self.roles.get(f"{s}_hand") in names else None
                        for s in ("left", "right")]
         self._hand_dir = [self._child_direction(h) for h in self._hands]
@@ -587,7 +587,7 @@ class Controller:
 
     def build_inputs(self):
         """(x, g) raw network inputs (N, in), (N, gating) from the buffers, in the current root frames."""
-        L, n = self.layout, self.n
+        n = self.n
         facing = _yaw_vec(self.root_yaw)
         origin = self.root_pos
         rows = self.traj[:, KEY_SAMPLES]
