@@ -121,6 +121,14 @@ def variant_features(analysis: ClipAnalysis, layout: FeatureLayout, fps: float, 
     return X[rows].astype(np.float32), G[rows].astype(np.float32), Y[rows].astype(np.float32)
 
 
+def skeleton_json(clip) -> dict:
+    """The character's skeleton as the bundle carries it, so the runtime needs no mocap to pose it."""
+    sk = clip.skeleton
+    return {"names": list(sk.names), "parents": [int(p) for p in sk.parents],
+            "offsets": np.round(sk.offsets, 6).tolist(),
+            "tails": [None if np.isnan(t[0]) else np.round(t, 6).tolist() for t in sk.tails], "roles": clip.roles}
+
+
 def _validation_names(names: list[str], settings: DatasetSettings) -> set[str]:
     if settings.validation_clips:
         unknown = set(settings.validation_clips) - set(names)
@@ -181,7 +189,7 @@ def build_dataset(settings: DatasetSettings, progress=None):
               "sequences": np.concatenate(sequences).astype(np.int64), "validation": np.concatenate(is_val)}
     first = analyses[0].clip
     meta = {"sources": _sources(settings), "settings": asdict(settings), "variants": variants,
-            "skeleton": {"names": list(first.skeleton.names), "roles": first.roles},
+            "skeleton": skeleton_json(first),
             "validation_clips": sorted(validation), "build_seconds": round(time.perf_counter() - started, 2)}
     return layout, arrays, meta
 
