@@ -28,13 +28,13 @@ a step. Values (the conventions of `core.control_mapping.Controls`):
 """
 from __future__ import annotations
 
-import json
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from .errors import CourtsideError
+from .jsonfile import json_files, read_json
 
 def _presets_folder(kind: str) -> Path:
     """The shipped presets: <extension>/presets/{kind} when installed (the package root holds
@@ -163,26 +163,12 @@ def curves_from_json(data, source="") -> ControlCurves:
 
 
 def read_control_preset(path) -> ControlCurves:
-    path = Path(path)
-    try:
-        data = json.loads(path.read_text(encoding="utf-8"))
-    except OSError as exc:
-        raise CourtsideError(f"cannot read control preset ({exc.strerror or exc})", path) from None
-    except json.JSONDecodeError as exc:
-        raise CourtsideError(f"invalid JSON ({exc.msg})", path, exc.lineno) from None
-    except UnicodeDecodeError:
-        raise CourtsideError("control preset is not a UTF-8 text file", path) from None
-    return curves_from_json(data, path)
+    return curves_from_json(read_json(path, "control preset"), Path(path))
 
 
 def control_presets(user_folder=None) -> dict[str, Path]:
     """Preset name -> file: the shipped presets, then the user's (which win on a name clash)."""
-    found = {}
-    for folder in (PRESETS, user_folder):
-        if folder is not None and Path(folder).is_dir():
-            for path in sorted(Path(folder).glob("*.json")):
-                found[path.stem] = path
-    return found
+    return {path.stem: path for path in json_files(PRESETS, user_folder)}
 
 
 def load_control_preset(name_or_path, user_folder=None) -> ControlCurves:

@@ -17,7 +17,6 @@ the name of a shipped one wins:
 """
 from __future__ import annotations
 
-import json
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -25,6 +24,7 @@ from pathlib import Path
 import numpy as np
 
 from .errors import CourtsideError
+from .jsonfile import json_files, read_json
 
 def _presets_folder(kind: str) -> Path:
     """The shipped presets: <extension>/presets/{kind} when installed (the package root holds
@@ -107,27 +107,15 @@ def style_from_json(data, source="") -> Style:
 
 
 def read_style(path) -> Style:
-    path = Path(path)
-    try:
-        data = json.loads(path.read_text(encoding="utf-8"))
-    except OSError as exc:
-        raise CourtsideError(f"cannot read style preset ({exc.strerror or exc})", path) from None
-    except json.JSONDecodeError as exc:
-        raise CourtsideError(f"invalid JSON ({exc.msg})", path, exc.lineno) from None
-    except UnicodeDecodeError:
-        raise CourtsideError("style preset is not a UTF-8 text file", path) from None
-    return style_from_json(data, path)
+    return style_from_json(read_json(path, "style preset"), Path(path))
 
 
 def load_styles(user_folder=None) -> dict[str, Style]:
     """Every style preset by name: the shipped ones, then the user's (which win on a name clash)."""
     styles = {}
-    for folder in (PRESETS, user_folder):
-        if folder is None or not Path(folder).is_dir():
-            continue
-        for path in sorted(Path(folder).glob("*.json")):
-            style = read_style(path)
-            styles[style.name] = style
+    for path in json_files(PRESETS, user_folder):
+        style = read_style(path)
+        styles[style.name] = style
     return styles
 
 
