@@ -19,6 +19,7 @@ from ..core.ball import BALL_RADIUS_M
 from ..core.contacts import CONTACT_BONES, ContactSettings, intervals
 from ..core.errors import CourtsideError
 from . import analysis_ops, ball_object, clip_store, labels_ui
+from .panels import SidebarPanel
 
 BONE_ITEMS = [(bone, bone.replace("_", " ").title(), f"The {bone.replace('_', ' ')} contact", i)
               for i, bone in enumerate(CONTACT_BONES)]
@@ -229,7 +230,7 @@ class COURTSIDE_UL_contact_overrides(bpy.types.UIList):
         row.label(text=_blender_range(item))
 
 
-class COURTSIDE_PT_contacts(labels_ui._SidebarPanel, bpy.types.Panel):
+class COURTSIDE_PT_contacts(SidebarPanel, bpy.types.Panel):
     bl_idname = "COURTSIDE_PT_contacts"
     bl_label = "Contacts"
     bl_parent_id = labels_ui.COURTSIDE_PT_analysis.bl_idname
@@ -266,7 +267,7 @@ class COURTSIDE_PT_contacts(labels_ui._SidebarPanel, bpy.types.Panel):
         clear.operator(COURTSIDE_OT_contact_override_clear.bl_idname, text="Clear All Bones").bone = 'ALL'
 
 
-class COURTSIDE_PT_contact_thresholds(labels_ui._SidebarPanel, bpy.types.Panel):
+class COURTSIDE_PT_contact_thresholds(SidebarPanel, bpy.types.Panel):
     bl_idname = "COURTSIDE_PT_contact_thresholds"
     bl_label = "Contact Thresholds"
     bl_parent_id = labels_ui.COURTSIDE_PT_analysis.bl_idname

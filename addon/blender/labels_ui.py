@@ -12,6 +12,7 @@ from ..core.errors import CourtsideError
 from ..core.labels import (LABELS, clear_label, delete_segment, format_statistics, label_statistics,
                            merge_segments, set_label, split_segment, values_from_segments)
 from . import clip_store
+from .panels import SidebarPanel
 
 MARKER_PREFIX = "\u25b8"  # "▸": only markers named with it are Courtside's
 LABEL_ITEMS = [(label, label.capitalize(), f"Label frames {label}", i + 1) for i, label in enumerate(LABELS)]
@@ -218,13 +219,7 @@ class COURTSIDE_UL_segments(bpy.types.UIList):
         row.label(text=f"{item.end + 1}")
 
 
-class _SidebarPanel:
-    bl_space_type = 'VIEW_3D'
-    bl_region_type = 'UI'
-    bl_category = "Courtside"
-
-
-class COURTSIDE_PT_analysis(_SidebarPanel, bpy.types.Panel):
+class COURTSIDE_PT_analysis(SidebarPanel, bpy.types.Panel):
     bl_idname = "COURTSIDE_PT_analysis"
     bl_label = "Analysis"
 
@@ -251,7 +246,7 @@ class COURTSIDE_PT_analysis(_SidebarPanel, bpy.types.Panel):
         info.label(text=f"Ball: {entry.ball_source}")
 
 
-class COURTSIDE_PT_labels(_SidebarPanel, bpy.types.Panel):
+class COURTSIDE_PT_labels(SidebarPanel, bpy.types.Panel):
     bl_idname = "COURTSIDE_PT_labels"
     bl_label = "Labels"
 
@@ -283,7 +278,7 @@ class COURTSIDE_PT_labels(_SidebarPanel, bpy.types.Panel):
         layout.operator(COURTSIDE_OT_label_clear.bl_idname, icon='TRASH').label = 'ALL'
 
 
-class COURTSIDE_PT_library_statistics(_SidebarPanel, bpy.types.Panel):
+class COURTSIDE_PT_library_statistics(SidebarPanel, bpy.types.Panel):
     bl_idname = "COURTSIDE_PT_library_statistics"
     bl_label = "Library Statistics"
     bl_options = {'DEFAULT_CLOSED'}

@@ -17,8 +17,10 @@ from pathlib import Path
 import bpy
 
 from ..core import styles as core_styles
+from ..core.atomic import write_text_atomic
 from ..core.errors import CourtsideError
 from . import control_rig, live_ops, network_ui, prefs
+from .panels import SidebarPanel
 
 
 def user_styles_folder(create: bool = False) -> Path:
@@ -114,27 +116,23 @@ class COURTSIDE_OT_save_style_preset(bpy.types.Operator):
             self.report({'ERROR'}, str(error))
             return {'CANCELLED'}
         folder = Path(bpy.path.abspath(self.folder)) if self.folder else user_styles_folder(create=True)
+        path = folder / f"{_slug(style.name)}.json"
         try:
             folder.mkdir(parents=True, exist_ok=True)
-            path = folder / f"{_slug(style.name)}.json"
-            path.write_text(json.dumps(style.to_json(), indent=1) + "\n", encoding="utf-8")
+            write_text_atomic(path, json.dumps(style.to_json(), indent=1) + "\n")
         except OSError as error:
             self.report({'ERROR'}, f"cannot write the style preset: {error}")
+            return {'CANCELLED'}
+        except CourtsideError as error:
+            self.report({'ERROR'}, str(error))
             return {'CANCELLED'}
         self.report({'INFO'}, f"Saved style preset '{style.name}' to {path}")
         return {'FINISHED'}
 
 
-class COURTSIDE_PT_live(bpy.types.Panel):
+class COURTSIDE_PT_live(SidebarPanel, bpy.types.Panel):
     bl_idname = "COURTSIDE_PT_live"
     bl_label = "Live"
-    bl_space_type = 'VIEW_3D'
-    bl_region_type = 'UI'
-    bl_category = "Courtside"
-
-    @classmethod
-    def poll(cls, context):
-        return getattr(context.scene, "courtside", None) is not None
 
     def draw(self, context):
         layout = self.layout

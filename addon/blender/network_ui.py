@@ -17,6 +17,7 @@ import numpy as np
 from ..core.bundle import Bundle, array_json, load_bundle
 from ..core.errors import CourtsideError
 from . import clip_store
+from .panels import SidebarPanel
 
 ADDON_DIR = Path(__file__).resolve().parents[1]
 DEFAULT_NETWORK = Path("presets", "models", "default.npz")
@@ -228,16 +229,9 @@ class COURTSIDE_OT_load_default_network(bpy.types.Operator):
 
 # -- the panel -----------------------------------------------------------------------------------------
 
-class COURTSIDE_PT_network(bpy.types.Panel):
+class COURTSIDE_PT_network(SidebarPanel, bpy.types.Panel):
     bl_idname = "COURTSIDE_PT_network"
     bl_label = "Network"
-    bl_space_type = 'VIEW_3D'
-    bl_region_type = 'UI'
-    bl_category = "Courtside"
-
-    @classmethod
-    def poll(cls, context):
-        return getattr(context.scene, "courtside", None) is not None
 
     def draw(self, context):
         layout = self.layout

@@ -7,9 +7,10 @@ from .ops_import import COURTSIDE_OT_import_clips
 from .ui_list import COURTSIDE_UL_clips
 
 
-class COURTSIDE_PT_clip_library(bpy.types.Panel):
-    bl_idname = "COURTSIDE_PT_clip_library"
-    bl_label = "Clip Library"
+class SidebarPanel:
+    """Mixin of every panel in the 3D View sidebar's "Courtside" tab (shown once the add-on's
+    scene properties exist)."""
+
     bl_space_type = 'VIEW_3D'
     bl_region_type = 'UI'
     bl_category = "Courtside"
@@ -17,6 +18,11 @@ class COURTSIDE_PT_clip_library(bpy.types.Panel):
     @classmethod
     def poll(cls, context):
         return getattr(context.scene, "courtside", None) is not None
+
+
+class COURTSIDE_PT_clip_library(SidebarPanel, bpy.types.Panel):
+    bl_idname = "COURTSIDE_PT_clip_library"
+    bl_label = "Clip Library"
 
     def draw(self, context):
         layout = self.layout

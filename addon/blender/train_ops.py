@@ -25,6 +25,7 @@ import bpy
 
 from ..core.errors import CourtsideError
 from . import network_ui, prefs
+from .panels import SidebarPanel
 from .training_session import (CANCELLED, FAILED, FINISHED, RUNNING, TrainingProgress, TrainingSession,
                                checkpoint_info)
 
@@ -318,17 +319,10 @@ def _draw_running(layout, props) -> None:
     layout.operator(COURTSIDE_OT_cancel_training.bl_idname, text="Cancel (Esc)", icon='CANCEL')
 
 
-class COURTSIDE_PT_network_training(bpy.types.Panel):
+class COURTSIDE_PT_network_training(SidebarPanel, bpy.types.Panel):
     bl_idname = "COURTSIDE_PT_network_training"
     bl_label = "Training"
     bl_parent_id = "COURTSIDE_PT_network"
-    bl_space_type = 'VIEW_3D'
-    bl_region_type = 'UI'
-    bl_category = "Courtside"
-
-    @classmethod
-    def poll(cls, context):
-        return getattr(context.scene, "courtside", None) is not None
 
     def draw(self, context):
         layout = self.layout
