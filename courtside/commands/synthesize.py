@@ -10,7 +10,6 @@ the same file, byte for byte.
 from __future__ import annotations
 
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
@@ -20,10 +19,11 @@ from addon.core.atomic import write_atomic
 from addon.core.bundle import load_bundle
 from addon.core.bvh import format_bvh
 from addon.core.control_curves import load_control_preset
-from addon.core.controller import Controller, ControllerSettings, foot_skating, skeleton_for_bundle
+from addon.core.controller import ControllerSettings, foot_skating, skeleton_for_bundle
 from addon.core.errors import CourtsideError
 from addon.core.features import FPS
 from addon.core.styles import Style, get_style
+from addon.core.synthesis import synthesize
 
 NAME = "synthesize"
 HELP = "Drive a character with a trained network from a control preset and write the motion as BVH"
@@ -58,34 +58,6 @@ def _style(args) -> Style:
     if args.amplitude is not None and not 0.0 <= args.amplitude <= 3.0:
         raise ValueError("--amplitude must be in [0, 3]")
     return Style(name="custom", seed=args.seed or 0, amplitude=args.amplitude or 0.0)
-
-
-def synthesize(bundle, curves, seconds: float, style: Style | None = None, skeleton=None,
-               settings: ControllerSettings | None = None):
-    """Run a control performance. Returns a dict of per-frame arrays and the controller."""
-    controller = Controller(bundle, skeleton, characters=1, style=style, settings=settings,
-                            positions=[[0.0, 0.0, 0.0]])
-    frames = max(int(round(seconds * FPS)), 1)
-    values = curves.frames(FPS, seconds)
-    joints = len(controller.skeleton)
-    out = {name: np.empty(shape) for name, shape in (
-        ("rotations", (frames, joints, 4)), ("root", (frames, 3)), ("ball", (frames, 3)),
-        ("positions", (frames, joints, 3)), ("feet", (frames, 2, 3)), ("contacts", (frames, controller.contact_count)),
-        ("actions", (frames, 5)), ("ball_free", (frames,)))}
-    started = time.perf_counter()
-    for f in range(frames):
-        result = controller.step(1.0 / FPS, values[f])[0]
-        out["rotations"][f] = result.rotations
-        out["root"][f] = result.root_translation
-        out["ball"][f] = result.ball
-        out["positions"][f] = result.positions
-        out["feet"][f] = result.feet
-        out["contacts"][f] = result.contacts
-        out["actions"][f] = result.actions
-        out["ball_free"][f] = result.ball_free
-    out["seconds_per_frame"] = (time.perf_counter() - started) / frames
-    out["rotations"] = quat.make_continuous(out["rotations"])
-    return out, controller
 
 
 # -- BVH ---------------------------------------------------------------------------------------------
@@ -175,21 +147,21 @@ def run(args) -> int:
         bundle = load_bundle(model)
         skeleton = skeleton_for_bundle(bundle, args.skeleton)
         settings = ControllerSettings(foot_ik=not args.no_ik)
-        out, controller = synthesize(bundle, curves, seconds, style, skeleton, settings)
-        size = write_motion_bvh(args.out, skeleton, out["rotations"], out["root"], out["ball"])
+        result = synthesize(bundle, curves, seconds, style, skeleton, settings)
+        take = result.take
+        size = write_motion_bvh(args.out, skeleton, take.rotations, take.translations[:, 0], take.ball)
     except CourtsideError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 1
     if not args.quiet:
-        frames = len(out["root"])
-        toes = out["feet"]
-        travelled = float(np.linalg.norm(np.diff(out["root"][:, :2], axis=0), axis=-1).sum())
+        frames = take.frames
+        travelled = float(np.linalg.norm(np.diff(take.translations[:, 0, :2], axis=0), axis=-1).sum())
         print(f"{args.out}: {frames} frames at {FPS:g} fps ({frames / FPS:.2f} s), {len(skeleton)} joints + Ball, "
               f"{size / 1024:.0f} KiB")
         print(f"  controls {curves.name}, style {style.name} (seed {style.seed}, amplitude {style.amplitude:g}), "
               f"model {model.name}")
-        print(f"  travelled {travelled:.2f} m, ball free {out['ball_free'].mean() * 100:.0f} % of frames, "
-              f"lowest ball {out['ball'][:, 2].min():.3f} m, foot skating {foot_skating(toes):.3f} m/s")
-        print(f"  {out['seconds_per_frame'] * 1e3:.2f} ms per frame")
+        print(f"  travelled {travelled:.2f} m, ball free {result.ball_free.mean() * 100:.0f} % of frames, "
+              f"lowest ball {take.ball[:, 2].min():.3f} m, foot skating {foot_skating(result.feet):.3f} m/s")
+        print(f"  {result.seconds_per_frame * 1e3:.2f} ms per frame")
     return 0
 

@@ -1,0 +1,102 @@
+"""A Take: one finished motion, what baking and every exporter consume.
+
+A Take is a clip plus the per-frame signals Courtside bakes beside the pose: the ball, the
+contacts, the local phases and the action labels. It comes from an offline synthesis
+(`core.synthesis`), a live recording, or an imported clip and its analysis (`from_clip`).
+Conventions are the Clip's: Blender axes (Z up), metres, w x y z quaternions, local rotations and
+translations per joint, the root joint's translation in world space.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from .clip import Clip
+from .contacts import CONTACT_BONES
+from .errors import CourtsideError
+from .labels import LABELS
+from .skeleton import Skeleton, forward_kinematics
+
+
+@dataclass
+class Take:
+    name: str
+    skeleton: Skeleton
+    rotations: np.ndarray  # (F, J, 4) local rotations
+    translations: np.ndarray  # (F, J, 3) local translations (rest offsets where not animated)
+    fps: float
+    ball: np.ndarray | None = None  # (F, 3) ball centre, NaN where unknown; None: no ball
+    contacts: np.ndarray | None = None  # (F, 5) 0..1 in CONTACT_BONES order
+    phases: np.ndarray | None = None  # (F, 5, 2) phase vectors, amplitude * (sin, cos)
+    labels: np.ndarray | None = None  # (F, 5) 0..1 in LABELS order
+
+    @property
+    def frames(self) -> int:
+        return len(self.rotations)
+
+    @property
+    def duration(self) -> float:
+        return self.frames / self.fps
+
+    def world(self) -> tuple[np.ndarray, np.ndarray]:
+        """(global rotations (F, J, 4), global positions (F, J, 3))."""
+        return forward_kinematics(self.skeleton.parents, self.rotations, self.translations)
+
+    def signals(self) -> dict[str, np.ndarray]:
+        """The per-frame scalar signals by name, each (F,) float32: `contact_<bone>`,
+        `phase_<bone>_sin` / `_cos`, `label_<label>`; only those the take has."""
+        out = {}
+        if self.contacts is not None:
+            for k, bone in enumerate(CONTACT_BONES):
+                out[f"contact_{bone}"] = self.contacts[:, k].astype(np.float32)
+        if self.phases is not None:
+            for k, bone in enumerate(CONTACT_BONES):
+                out[f"phase_{bone}_sin"] = self.phases[:, k, 0].astype(np.float32)
+                out[f"phase_{bone}_cos"] = self.phases[:, k, 1].astype(np.float32)
+        if self.labels is not None:
+            for k, label in enumerate(LABELS):
+                out[f"label_{label}"] = self.labels[:, k].astype(np.float32)
+        return out
+
+    def validate(self) -> "Take":
+        """Raise a CourtsideError naming the take and the problem; returns self when sound."""
+        frames, joints = self.frames, len(self.skeleton)
+        if frames == 0:
+            raise CourtsideError(f"take '{self.name}' is empty: it has no frames")
+        if not self.fps > 0:
+            raise CourtsideError(f"take '{self.name}' has no frame rate ({self.fps})")
+        shapes = {"rotations": (self.rotations, (frames, joints, 4)),
+                  "translations": (self.translations, (frames, joints, 3)),
+                  "ball": (self.ball, (frames, 3)), "contacts": (self.contacts, (frames, len(CONTACT_BONES))),
+                  "phases": (self.phases, (frames, len(CONTACT_BONES), 2)), "labels": (self.labels, (frames, len(LABELS)))}
+        for what, (array, shape) in shapes.items():
+            if array is not None and np.shape(array) != shape:
+                raise CourtsideError(f"take '{self.name}': {what} has shape {np.shape(array)}, expected {shape} "
+                                     f"({frames} frames, {joints} joints)")
+        for what in ("rotations", "translations"):
+            if not np.isfinite(getattr(self, what)).all():
+                raise CourtsideError(f"take '{self.name}': {what} has NaN or infinite values")
+        return self
+
+    def with_frames(self, index) -> "Take":
+        pick = (lambda a: None if a is None else a[index])
+        return replace(self, rotations=self.rotations[index], translations=self.translations[index],
+                       ball=pick(self.ball), contacts=pick(self.contacts), phases=pick(self.phases),
+                       labels=pick(self.labels))
+
+
+def take_from_clip(clip: Clip, analysis=None, name: str | None = None) -> Take:
+    """An imported clip as a Take; with its `core.analysis.ClipAnalysis`, its ball track, contacts,
+    phases and labels come along."""
+    take = Take(name=name or clip.name, skeleton=clip.skeleton, rotations=clip.rotations,
+                translations=clip.translations, fps=clip.fps, ball=clip.ball)
+    if analysis is not None:
+        take.ball = analysis.ball if analysis.ball is not None else clip.ball
+        take.contacts = analysis.contacts.astype(np.float32)
+        take.phases = analysis.phases.vectors
+        take.labels = analysis.label_values
+    return take.validate()
+
+
+__all__ = ["Take", "take_from_clip"]
