@@ -7,14 +7,12 @@ JSON object) and, with --blend, saves the .blend.
 from __future__ import annotations
 
 import argparse
-import contextlib
-import io
 import json
-import os
 import sys
-import tempfile
 import time
 from pathlib import Path
+
+from ..blender_session import ensure_registered, quiet, report_text, save_blend
 
 NAME = "import"
 HELP = "Import BVH / FBX files or folders into a clip library and print its summary."
@@ -36,10 +34,10 @@ def run(args: argparse.Namespace) -> int:
     missing = [p for p in args.paths if not p.exists()]
     if missing:
         return _fail(f"{missing[0]}: no such file or folder")
-    with _quiet():
+    with quiet():
         import bpy
 
-        _ensure_registered()
+        ensure_registered()
         bpy.ops.wm.read_factory_settings(use_empty=True)
     from addon.blender import ops_import
     from addon.core.library import BLENDER_MOCAP_EXTENSIONS, find_mocap
@@ -49,19 +47,19 @@ def run(args: argparse.Namespace) -> int:
         return _fail(f"no .bvh or .fbx files in {', '.join(map(str, args.paths))}")
 
     try:
-        with _quiet():
+        with quiet():
             bpy.ops.courtside.import_clips(files=[{"name": str(p.resolve())} for p in files], directory="",
                                            remove_tpose=not args.keep_tpose, write_sidecars=not args.no_sidecars,
                                            skip_bad_files=args.skip_bad_files)
     except RuntimeError as error:  # the operator's ERROR report: names the file, the line and the problem
-        return _fail(_report_text(error))
+        return _fail(report_text(error))
     job = ops_import.last_job
     summaries = job.summaries  # from the core clips: exact (library entries hold float32 copies)
     if args.blend:
         try:
-            _save_blend(args.blend)
+            save_blend(args.blend)
         except (OSError, RuntimeError) as error:
-            return _fail(f"{args.blend}: cannot save ({_report_text(error)})")
+            return _fail(f"{args.blend}: cannot save ({report_text(error)})")
     seconds = time.perf_counter() - started
     _print_result(args, summaries, job.warnings, seconds)
     return 0
@@ -85,56 +83,3 @@ def _print_result(args, summaries, warnings, seconds: float) -> None:
 def _fail(message: str) -> int:
     print(f"courtside import: {message}", file=sys.stderr)
     return 1
-
-
-def _report_text(error: Exception) -> str:
-    """The report of a bpy.ops RuntimeError, without Blender's "Error: " prefix."""
-    text = str(error).strip()
-    return text.removeprefix("Error: ").strip()
-
-
-def _ensure_registered() -> None:
-    import bpy
-
-    if not hasattr(bpy.types.Scene, "courtside"):
-        import addon
-
-        addon.register()
-
-
-def _save_blend(target: Path) -> None:
-    """Save to a temporary name in the target folder, then rename: never a half-written .blend."""
-    import bpy
-
-    target = target.resolve()
-    fd, tmp = tempfile.mkstemp(prefix=f".{target.stem}.", suffix=".blend", dir=target.parent)
-    os.close(fd)
-    try:
-        with _quiet():
-            bpy.ops.wm.save_as_mainfile(filepath=tmp, check_existing=False, copy=True)
-        os.replace(tmp, target)
-    finally:
-        for leftover in (tmp, tmp + "1"):  # Blender's backup of the file it overwrote
-            with contextlib.suppress(FileNotFoundError):
-                os.unlink(leftover)
-
-
-@contextlib.contextmanager
-def _quiet():
-    """Silence Blender's console output (C and Python) around a call; ours is printed afterwards."""
-    sys.stdout.flush()
-    sys.stderr.flush()
-    saved = [os.dup(1), os.dup(2)]
-    try:
-        with open(os.devnull, "w") as null:
-            os.dup2(null.fileno(), 1)
-            os.dup2(null.fileno(), 2)
-            with contextlib.redirect_stdout(io.StringIO()), contextlib.redirect_stderr(io.StringIO()):
-                yield
-    finally:
-        sys.stdout.flush()
-        sys.stderr.flush()
-        os.dup2(saved[0], 1)
-        os.dup2(saved[1], 2)
-        for fd in saved:
-            os.close(fd)

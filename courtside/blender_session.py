@@ -1,0 +1,63 @@
+"""Running Blender (the bpy module) inside a `courtside` command: registering the add-on from the
+source tree, silencing Blender's console output, saving a .blend without ever leaving half a file."""
+from __future__ import annotations
+
+import contextlib
+import io
+import os
+import sys
+import tempfile
+from pathlib import Path
+
+
+def report_text(error: Exception) -> str:
+    """The report of a bpy.ops RuntimeError, without Blender's "Error: " prefix."""
+    text = str(error).strip()
+    return text.removeprefix("Error: ").strip()
+
+
+def ensure_registered() -> None:
+    import bpy
+
+    if not hasattr(bpy.types.Scene, "courtside"):
+        import addon
+
+        addon.register()
+
+
+def save_blend(target: Path) -> None:
+    """Save to a temporary name in the target folder, then rename: never a half-written .blend."""
+    import bpy
+
+    target = target.resolve()
+    fd, tmp = tempfile.mkstemp(prefix=f".{target.stem}.", suffix=".blend", dir=target.parent)
+    os.close(fd)
+    try:
+        with quiet():
+            bpy.ops.wm.save_as_mainfile(filepath=tmp, check_existing=False, copy=True)
+        os.replace(tmp, target)
+    finally:
+        for leftover in (tmp, tmp + "1"):  # Blender's backup of the file it overwrote
+            with contextlib.suppress(FileNotFoundError):
+                os.unlink(leftover)
+
+
+@contextlib.contextmanager
+def quiet():
+    """Silence Blender's console output (C and Python) around a call; ours is printed afterwards."""
+    sys.stdout.flush()
+    sys.stderr.flush()
+    saved = [os.dup(1), os.dup(2)]
+    try:
+        with open(os.devnull, "w") as null:
+            os.dup2(null.fileno(), 1)
+            os.dup2(null.fileno(), 2)
+            with contextlib.redirect_stdout(io.StringIO()), contextlib.redirect_stderr(io.StringIO()):
+                yield
+    finally:
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os.dup2(saved[0], 1)
+        os.dup2(saved[1], 2)
+        for fd in saved:
+            os.close(fd)
