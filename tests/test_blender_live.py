@@ -18,7 +18,7 @@ if str(REPO_ROOT) not in sys.path:
 import bpy  # noqa: E402
 
 import addon  # noqa: E402
-from addon.blender import anim, control_rig, live_ops, live_session, live_ui, network_ui  # noqa: E402
+from addon.blender import bake, control_rig, live_ops, live_session, live_ui, network_ui  # noqa: E402
 from addon.blender.curves import clip_channels  # noqa: E402
 from addon.blender.live_session import Character, LiveSession  # noqa: E402
 from addon.core.errors import CourtsideError  # noqa: E402
@@ -102,20 +102,19 @@ def test_keyboard_w_walks_forward_records_and_stop_restores(armature, bundle):
     np.testing.assert_allclose(t2, t0, atol=1e-6)
     assert scene.frame_current == 5
 
-    baked = live_session.write_recording(session)
-    assert baked.name == f"{armature.name} live 1"
-    fcurves = list(clip_channels(baked).fcurves)
+    take = bake.take_from_recording(session, 0, "live test")
+    assert take.frames == 60 and take.contacts.shape == (60, 5) and take.phases.shape == (60, 5, 2)
+    result = bake.bake_take(scene, armature, take, frame_start=5)
+    fcurves = list(clip_channels(result.action).fcurves)
     hips = [f for f in fcurves if f.data_path == 'pose.bones["Hips"].location']
     assert len(hips) == 3
-    for fcurve in fcurves:
+    for fcurve in hips:
         frames = np.empty(2 * len(fcurve.keyframe_points), dtype=np.float32)
         fcurve.keyframe_points.foreach_get("co", frames)
         np.testing.assert_array_equal(frames[0::2], np.arange(5, 65))
-    # The baked Action plays the recorded motion: its last frame has the hips where the session left them.
-    anim.assign_action(armature, baked)
+    # The baked strip plays the recorded motion: its last frame has the hips where the session left them.
     scene.frame_set(64)
     np.testing.assert_allclose(hips_world(armature), end_hips, atol=1e-3)
-    assert live_session.recording_action_name(armature) == f"{armature.name} live 2"
 
 
 def test_two_armatures_share_one_batched_controller(armature, bundle):
@@ -236,9 +235,10 @@ def test_modal_operator_with_fake_events(armature):
     assert not session.running and live_ops.active_session() is None
     assert armature.animation_data.action == action
     assert operator.reports and "stopped after 10 steps" in operator.reports[-1][1]
-    # The recording bakes through the UNDO-able operator.
-    assert bpy.ops.courtside.live_bake_recording() == {'FINISHED'}
-    assert armature.animation_data.action.name == f"{armature.name} live 1"
+    # The recording bakes through the UNDO-able operator, as a strip of the Courtside NLA track.
+    assert bpy.ops.courtside.bake_recording() == {'FINISHED'}
+    strips = armature.animation_data.nla_tracks["Courtside"].strips
+    assert len(strips) == 1 and strips[0].frame_end - strips[0].frame_start + 1 >= 10
 
 
 def test_save_style_preset_is_listed(tmp_path, armature):

@@ -130,7 +130,8 @@ def test_linux_zip_holds_the_package_and_only_the_linux_wheels(linux_zip):
     assert any(n.startswith("wheels/hidapi-0.15.0-cp311-") and "manylinux" in n for n in wheels)
     assert any(n.startswith("wheels/openexr-3.5.3-cp311-") and "manylinux" in n for n in wheels)
     # Blender ships numpy and its own pxr; a bundled usd-core would clash with it.
-    assert not [n for n in names if "usd" in n.lower() or n.startswith("pxr/") or "numpy" in n.lower()]
+    assert not [n for n in names if "usd_core" in n.lower() or "pxr/" in n or "numpy" in n.lower()]
+    assert "exporters/usd_skel.py" in names  # our exporter is there; it uses Blender's own pxr
     assert not [n for n in names if "__pycache__" in n or n.endswith(".pyc")]
 
 

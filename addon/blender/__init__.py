@@ -6,11 +6,11 @@ from __future__ import annotations
 
 import bpy
 
-from . import (analysis_ops, contacts_ui, control_rig, labels_ui, live_ops, live_ui, network_ui, ops_import, panels,
-               prefs, props, train_ops, ui_list)
+from . import (analysis_ops, bake_ops, contacts_ui, control_rig, labels_ui, live_ops, live_ui, network_ui, ops_import,
+               panels, prefs, props, train_ops, ui_list)
 
 _MODULES = (prefs, props, ops_import, analysis_ops, ui_list, panels, labels_ui, contacts_ui, network_ui, train_ops,
-            control_rig, live_ops, live_ui)
+            control_rig, live_ops, live_ui, bake_ops)
 
 
 def _classes():

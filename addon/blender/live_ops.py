@@ -1,5 +1,5 @@
 """The live operators: `courtside.live_start` (modal, a 30 Hz window timer, ESC / right click to stop),
-`courtside.live_stop`, `courtside.live_record` and `courtside.live_bake_recording` (UNDO).
+`courtside.live_stop`, `courtside.live_record`; baking a recording is `courtside.bake_recording` (bake_ops).
 
 The modal operator only polls input, ticks the `LiveSession` (which calls `Controller.step` and writes
 the pose) and shows the timing; everything else is in `live_session`, which the tests drive headless.
@@ -240,37 +240,4 @@ class COURTSIDE_OT_live_record(bpy.types.Operator):
         return {'FINISHED'}
 
 
-class COURTSIDE_OT_live_bake_recording(bpy.types.Operator):
-    """Write the live recording of each character as a new Action "<armature> live <n>" """
-
-    bl_idname = "courtside.live_bake_recording"
-    bl_label = "Bake Recording"
-    bl_options = {'REGISTER', 'UNDO'}
-
-    assign: bpy.props.BoolProperty(name="Assign", default=True,
-                                   description="Make the new Action the armature's active Action")
-
-    @classmethod
-    def poll(cls, context):
-        session = last_session()
-        if session is None or not any(len(r) for r in session.recordings):
-            cls.poll_message_set("Nothing recorded yet (Record, or Shift R while live)")
-            return False
-        return True
-
-    def execute(self, context):
-        session = last_session()
-        if session.running:
-            self.report({'ERROR'}, "Stop the live session before baking its recording")
-            return {'CANCELLED'}
-        names = []
-        for i in range(len(session.characters)):
-            action = live_session.write_recording(session, i, assign=self.assign)
-            if action is not None:
-                names.append(action.name)
-        self.report({'INFO'}, f"Baked {', '.join(names)}")
-        return {'FINISHED'}
-
-
-classes = (COURTSIDE_OT_live_start, COURTSIDE_OT_live_stop, COURTSIDE_OT_live_record,
-           COURTSIDE_OT_live_bake_recording)
+classes = (COURTSIDE_OT_live_start, COURTSIDE_OT_live_stop, COURTSIDE_OT_live_record)

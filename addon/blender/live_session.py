@@ -12,8 +12,8 @@ against the network's skeleton, takes their Actions off (kept for `stop()`), and
  3. pose write: `core.bonespace.pose_basis` with each armature's rest, written with
     `pose.bones.foreach_set` (rotation_quaternion, location), and each character's ball sphere.
 The milliseconds of each part are kept (`timings`, a running mean in `mean_ms`). With `recording`
-on, every tick's result (rotations, root translation, ball) is kept per character, and
-`write_recording` turns it into a new Action. `stop()` restores each armature's Action, pose,
+on, every tick's result (pose, ball, predicted contacts, phases and actions) is kept per
+character; `blender.bake.take_from_recording` turns it into a Take to bake. `stop()` restores each armature's Action, pose,
 rotation modes and the scene frame.
 """
 from __future__ import annotations
@@ -25,14 +25,13 @@ from dataclasses import dataclass, field
 import bpy
 import numpy as np
 
-from ..core import quat
 from ..core.bonespace import pose_basis
 from ..core.control_mapping import Controls, GamepadMapper, KeyboardMapper, normalise_keys
 from ..core.controller import Controller
 from ..core.errors import CourtsideError
 from ..core.skeleton import Skeleton
 from . import anim, ball_object, control_rig
-from .convert import MOVING_BONE_M, _object_transform, rest_pose
+from .convert import _object_transform, rest_pose
 
 KEYBOARD, GAMEPAD, RIG = 'KEYBOARD', 'GAMEPAD', 'RIG'
 SOURCES = (KEYBOARD, GAMEPAD, RIG)
@@ -52,11 +51,15 @@ class Character:
 
 @dataclass
 class Recording:
-    """Per tick: local rotations (J, 4), root translation (3,), ball (3,)."""
+    """Per tick: local rotations (J, 4), root translation (3,), ball (3,), and the network's
+    predicted contacts (5,), phase vectors (5, 2) and action values (5,)."""
 
     rotations: list = field(default_factory=list)
     roots: list = field(default_factory=list)
     balls: list = field(default_factory=list)
+    contacts: list = field(default_factory=list)
+    phases: list = field(default_factory=list)
+    actions: list = field(default_factory=list)
 
     def __len__(self):
         return len(self.rotations)
@@ -297,6 +300,9 @@ class LiveSession:
                 rec.rotations.append(np.array(r.rotations, dtype=np.float64))
                 rec.roots.append(np.array(r.root_translation, dtype=np.float64))
                 rec.balls.append(np.array(r.ball, dtype=np.float64))
+                rec.contacts.append(np.array(r.contacts, dtype=np.float64))
+                rec.phases.append(np.array(r.phases, dtype=np.float64))
+                rec.actions.append(np.array(r.actions, dtype=np.float64))
         self.timings.append(((t1 - t0) * 1e3, (t2 - t1) * 1e3, (t3 - t2) * 1e3))
         return self.results
 
@@ -370,44 +376,5 @@ class LiveSession:
         return self.recording
 
 
-def recording_action_name(armature) -> str:
-    n = 1
-    while bpy.data.actions.get(f"{armature.name} live {n}") is not None:
-        n += 1
-    return f"{armature.name} live {n}"
-
-
-def write_recording(session: LiveSession, index: int = 0, start_frame: int | None = None, assign: bool = False):
-    """A new Action "<armature> live <n>" with the recorded frames of character `index`, keyed at
-    every recorded frame from `start_frame` (default: the session's start frame), 30 frames a second of
-    session time mapped to the scene's rate one to one (one key per tick). None when nothing was recorded."""
-    rec = session.recordings[index] if index < len(session.recordings) else None
-    if rec is None or not len(rec):
-        return None
-    character = session.characters[index]
-    obj = character.armature
-    rotations = quat.make_continuous(np.stack(rec.rotations))
-    roots = np.stack(rec.roots)
-    names = session.skeleton.names
-    rest_rot, rest_head = rest_pose(obj, names)
-    rot, loc = pose_basis(session.skeleton.parents, rotations, session._translations(roots), rest_rot, rest_head,
-                          _object_transform(obj))
-    moving = (np.abs(loc).max(axis=0).max(axis=-1) > MOVING_BONE_M) | (session.skeleton.parents < 0)
-    channels = []
-    for j, bone in enumerate(names):
-        path = f'pose.bones["{bpy.utils.escape_identifier(bone)}"]'
-        if moving[j]:
-            channels.append((f"{path}.location", bone, loc[:, j]))
-        channels.append((f"{path}.rotation_quaternion", bone, rot[:, j]))
-    action, container = anim.new_action(recording_action_name(obj))
-    start = session.start_frame if start_frame is None else start_frame
-    frames = np.arange(start, start + len(rec), dtype=np.float32)
-    anim.write_channels(container, channels, frames)
-    action["courtside_live_ball"] = np.stack(rec.balls).ravel().tolist()
-    if assign:
-        anim.assign_action(obj, action)
-    return action
-
-
-__all__ = ["LiveSession", "Character", "Recording", "write_recording", "skeleton_from_armature",
+__all__ = ["LiveSession", "Character", "Recording", "skeleton_from_armature",
            "KEYBOARD", "GAMEPAD", "RIG", "SOURCES", "STEP_S"]

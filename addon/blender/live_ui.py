@@ -170,7 +170,7 @@ class COURTSIDE_PT_live(SidebarPanel, bpy.types.Panel):
             row.operator(live_ops.COURTSIDE_OT_live_stop.bl_idname, icon='SNAP_FACE')
             row.operator(live_ops.COURTSIDE_OT_live_record.bl_idname,
                          text="Pause" if status.recording else "Record", icon='REC', depress=status.recording)
-        layout.operator(live_ops.COURTSIDE_OT_live_bake_recording.bl_idname, icon='ACTION')
+        layout.operator("courtside.bake_recording", icon='ACTION')
         col = layout.column(align=True)
         col.enabled = False
         col.label(text=f"{status.ms_total:.1f} ms/step (input {status.ms_input:.1f}, network "
