@@ -147,6 +147,9 @@ def render_contact_sheet(scene, armature, path, frames, *, fps: float, first_fra
         raise CourtsideError("no frames to render for the contact sheet", path)
     ensure_body(armature)
     _floor(scene)
+    ball = armature.get("courtside_ball")
+    if ball is not None:
+        ball.color = (0.95, 0.42, 0.08, 1.0)  # a basketball
     saved_camera, saved_frame = scene.camera, scene.frame_current
     saved_engine = scene.render.engine
     saved_size = (scene.render.resolution_x, scene.render.resolution_y, scene.render.resolution_percentage)
