@@ -117,3 +117,12 @@ def test_bake_errors_are_clear(tmp_path):
     result = courtside("bake", "--controls", "stop", "--seconds", "1", "--out", blocker / "sub", "--quiet")
     assert result.returncode == 1 and str(blocker) in result.stderr
     assert "Traceback" not in result.stderr
+
+
+def test_demo_refuses_to_replace_files_in_a_folder_it_was_given(tmp_path):
+    (tmp_path / "showcase.usda").write_text("mine")
+    result = courtside("demo", "--out", tmp_path, "--no-render")
+    assert result.returncode == 1
+    assert f"{tmp_path / 'showcase.usda'}: exists; pass --overwrite" in result.stderr
+    assert (tmp_path / "showcase.usda").read_text() == "mine"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["showcase.usda"]
