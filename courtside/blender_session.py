@@ -6,7 +6,6 @@ import contextlib
 import io
 import os
 import sys
-import tempfile
 from pathlib import Path
 
 
@@ -29,17 +28,13 @@ def save_blend(target: Path) -> None:
     """Save to a temporary name in the target folder, then rename: never a half-written .blend."""
     import bpy
 
-    target = target.resolve()
-    fd, tmp = tempfile.mkstemp(prefix=f".{target.stem}.", suffix=".blend", dir=target.parent)
-    os.close(fd)
-    try:
+    from addon.core.atomic import write_atomic_path
+
+    def save(tmp: Path) -> None:
         with quiet():
-            bpy.ops.wm.save_as_mainfile(filepath=tmp, check_existing=False, copy=True)
-        os.replace(tmp, target)
-    finally:
-        for leftover in (tmp, tmp + "1"):  # Blender's backup of the file it overwrote
-            with contextlib.suppress(FileNotFoundError):
-                os.unlink(leftover)
+            bpy.ops.wm.save_as_mainfile(filepath=str(tmp), check_existing=False, copy=True)
+
+    write_atomic_path(Path(target).resolve(), save)
 
 
 @contextlib.contextmanager

@@ -40,7 +40,7 @@ from ..core.labels import LABELS
 from ..core.skeleton import Skeleton, local_from_world
 from ..core.take import Take
 from . import anim, ball_object
-from .convert import MOVING_BONE_M, _matrices, _object_transform, bone_order, rest_pose
+from .convert import MOVING_BONE_M, _matrices, _object_transform, bone_order, nearest_parents, rest_pose
 from .curves import GROUP as SIGNAL_GROUP
 from .curves import PREFIX, ensure_property, write_step_keys
 from .live_session import STEP_S
@@ -166,13 +166,9 @@ def skeleton_difference(armature, skeleton: Skeleton) -> str | None:
     if missing:
         shown = ", ".join(missing[:4]) + (", ..." if len(missing) > 4 else "")
         return f"the armature lacks {len(missing)} of the clip's {len(names)} bones ({shown})"
-    index = set(names)
-    for n, p in zip(names, skeleton.parents):
-        parent = bones[n].parent
-        while parent is not None and parent.name not in index:
-            parent = parent.parent
+    for n, p, q in zip(names, skeleton.parents, nearest_parents(bones, names)):
         expected = names[p] if p >= 0 else None
-        found = parent.name if parent is not None else None
+        found = names[q] if q >= 0 else None
         if found != expected:
             return (f"bone '{n}' has the parent {repr(found) if found else 'none'} on the armature, "
                     f"{repr(expected) if expected else 'none'} in the clip")
@@ -571,12 +567,7 @@ def armature_skeleton(armature, names) -> Skeleton:
     offsets (the object's transform applied), each joint's parent its nearest ancestor among them."""
     bones = armature.data.bones
     index = {n: i for i, n in enumerate(names)}
-    parents = []
-    for n in names:
-        parent = bones[n].parent
-        while parent is not None and parent.name not in index:
-            parent = parent.parent
-        parents.append(index[parent.name] if parent is not None else -1)
+    parents = nearest_parents(bones, names)
     if any(p >= i for i, p in enumerate(parents)):
         raise CourtsideError(f"armature '{armature.name}': the joints are not listed parents first")
     world = np.array(armature.matrix_world, dtype=np.float64)

@@ -13,7 +13,6 @@ strip, ball and signal curves. The settings (`scene.courtside_bake`) are saved w
 """
 from __future__ import annotations
 
-import os
 from dataclasses import replace
 from pathlib import Path
 
@@ -24,6 +23,7 @@ from bpy_extras.io_utils import ExportHelper
 from ..core import control_curves
 from ..core import styles as core_styles
 from ..core.clip import snap_fps
+from ..core.atomic import write_atomic_path
 from ..core.errors import CourtsideError
 from ..core.labels import values_from_segments
 from . import bake, clip_store, control_rig, live_ops, live_session, live_ui
@@ -433,23 +433,17 @@ def blender_usd_export(path: Path, overwrite: bool) -> None:
         raise CourtsideError("the file exists; tick Overwrite to replace it", path)
     if not path.parent.is_dir():
         raise CourtsideError("no such folder", path.parent)
-    temporary = path.with_name(f".{path.stem}.courtside-tmp{path.suffix}")
-    try:
-        status = bpy.ops.wm.usd_export(filepath=str(temporary), export_animation=True, selected_objects_only=False,
-                                       check_existing=False)
-        if 'FINISHED' not in status or not temporary.is_file():
+    def export(temporary: Path) -> None:
+        try:
+            status = bpy.ops.wm.usd_export(filepath=str(temporary), export_animation=True,
+                                           selected_objects_only=False, check_existing=False)
+        except RuntimeError as error:
+            raise CourtsideError(f"Blender's USD exporter failed: {str(error).strip().splitlines()[-1]}",
+                                 path) from None
+        if 'FINISHED' not in status:
             raise CourtsideError("Blender's USD exporter wrote nothing", path)
-        os.replace(temporary, path)
-    except RuntimeError as error:
-        raise CourtsideError(f"Blender's USD exporter failed: {str(error).strip().splitlines()[-1]}", path) from None
-    except OSError as error:
-        raise CourtsideError(f"cannot write the file ({error.strerror or error})", path) from None
-    finally:
-        if temporary.exists():
-            try:
-                temporary.unlink()
-            except OSError:
-                pass
+
+    write_atomic_path(path, export)
 
 
 class COURTSIDE_OT_export_usd(bpy.types.Operator, ExportHelper):

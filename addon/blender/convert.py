@@ -67,6 +67,19 @@ def new_armature(context, skeleton: Skeleton, name: str):
     return obj
 
 
+def nearest_parents(bones, names) -> list[int]:
+    """Each bone's parent as an index into `names`: its nearest ancestor among them (-1: none), so
+    helper bones between two joints (twist bones, a rig's extra hierarchy) are skipped."""
+    index = {n: i for i, n in enumerate(names)}
+    parents = []
+    for n in names:
+        parent = bones[n].parent
+        while parent is not None and parent.name not in index:
+            parent = parent.parent
+        parents.append(index[parent.name] if parent is not None else -1)
+    return parents
+
+
 def bone_tails(skeleton: Skeleton, heads: np.ndarray) -> np.ndarray:
     """Tail of each bone: toward its child (mean of several), its End Site, else along its parent.
 

@@ -31,7 +31,7 @@ from ..core.controller import Controller
 from ..core.errors import CourtsideError
 from ..core.skeleton import Skeleton
 from . import anim, ball_object, control_rig
-from .convert import _object_transform, rest_pose
+from .convert import _object_transform, nearest_parents, rest_pose
 
 KEYBOARD, GAMEPAD, RIG = 'KEYBOARD', 'GAMEPAD', 'RIG'
 SOURCES = (KEYBOARD, GAMEPAD, RIG)
@@ -86,12 +86,7 @@ def skeleton_from_armature(obj, names) -> Skeleton:
             f"armature '{obj.name}' does not match the network's skeleton: it lacks {len(missing)} of the "
             f"network's {len(names)} bones ({', '.join(missing[:4])}{', ...' if len(missing) > 4 else ''})")
     index = {n: i for i, n in enumerate(names)}
-    parents = []
-    for n in names:
-        parent = bones[n].parent
-        while parent is not None and parent.name not in index:
-            parent = parent.parent
-        parents.append(index[parent.name] if parent is not None else -1)
+    parents = nearest_parents(bones, names)
     expected = _network_parents.get(tuple(names))
     if expected is not None and list(expected) != parents:
         wrong = next(n for n, a, b in zip(names, parents, expected) if a != b)

@@ -14,6 +14,7 @@ from pathlib import Path
 import bpy
 import numpy as np
 
+from ..core.atomic import write_atomic_path
 from ..core.errors import CourtsideError
 from ..core.labels import LABELS
 
@@ -195,20 +196,20 @@ def _save_png(pixels: np.ndarray, path: Path) -> None:
     """Write (H, W, 4) pixels (bottom row first, as Blender stores them) through a temporary name."""
     height, width = pixels.shape[:2]
     image = bpy.data.images.new("Courtside contact sheet", width, height, alpha=False)
-    tmp = path.with_name(f".{path.stem}.tmp{os.getpid()}.png")
-    try:
-        image.pixels.foreach_set(pixels.ravel())
+
+    def save(tmp: Path) -> None:
         image.filepath_raw = str(tmp)
         image.file_format = 'PNG'
         try:
             image.save()
         except RuntimeError as exc:
             raise CourtsideError(f"cannot write the contact sheet ({exc})", path) from None
-        os.replace(tmp, path)
+
+    try:
+        image.pixels.foreach_set(pixels.ravel())
+        write_atomic_path(path, save)
     finally:
         bpy.data.images.remove(image)
-        if tmp.exists():
-            tmp.unlink()
 
 
 __all__ = ["ensure_body", "render_contact_sheet"]

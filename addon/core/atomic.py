@@ -49,6 +49,35 @@ def write_atomic(path, write: Callable[[BinaryIO], None]) -> None:
         pass
 
 
+def write_atomic_path(path, write: Callable[[Path], None]) -> None:
+    """`write_atomic` for writers that take a file name rather than a file object (USD layers,
+    Blender's image and .blend savers): `write(tmp)` writes a temporary file in the target's folder
+    whose name keeps the target's extension (those writers pick the format by it), which is then
+    renamed over `path`. On any error the temporary file is removed and the old file left intact."""
+    path = Path(path)
+    try:
+        fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}.tmp", suffix=path.suffix, dir=path.parent)
+        os.close(fd)
+    except OSError as exc:
+        raise CourtsideError(f"cannot write here ({exc.strerror or exc})", path) from None
+    tmp = Path(tmp)
+    try:
+        write(tmp)
+        if not tmp.is_file() or tmp.stat().st_size == 0:
+            raise CourtsideError("nothing was written", path)
+        os.chmod(tmp, _file_mode(path))
+        os.replace(tmp, path)
+    except OSError as exc:
+        raise CourtsideError(f"cannot write the file ({exc.strerror or exc}); "
+                             "any previous version of it is left intact", path) from None
+    finally:
+        for leftover in (tmp, Path(f"{tmp}1")):  # Blender keeps a backup "<file>1" of a file it overwrites
+            try:
+                leftover.unlink()
+            except OSError:
+                pass
+
+
 def _file_mode(path: Path) -> int:
     try:
         return path.stat().st_mode & 0o777

@@ -17,8 +17,6 @@ Time code f is frame f of the take; timeCodesPerSecond = framesPerSecond = the t
 """
 from __future__ import annotations
 
-import os
-import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -26,6 +24,7 @@ import numpy as np
 
 from ..core import quat
 from ..core.contacts import CONTACT_BONES
+from ..core.atomic import write_atomic_path
 from ..core.errors import CourtsideError
 from ..core.labels import LABELS
 from ..core.take import Take
@@ -277,40 +276,17 @@ def _write_ball(stage, ball_path, ball: np.ndarray, y_up: bool):
 
 
 def _export_atomic(stage, path: Path) -> None:
-    """Export the root layer to a temporary file beside `path` (same extension, so the same format)
-    and rename it into place: a failure leaves the old file or none, never half a file."""
-    try:
-        fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}.tmp", suffix=path.suffix, dir=path.parent)
-        os.close(fd)
-    except OSError as exc:
-        raise CourtsideError(f"cannot write here ({exc.strerror or exc})", path) from None
-    try:
+    """Export the root layer through a temporary file beside `path` (same extension, so the same
+    format), renamed into place: a failure leaves the old file or none, never half a file."""
+    def export(tmp: Path) -> None:
         try:
-            ok = stage.GetRootLayer().Export(tmp)
+            ok = stage.GetRootLayer().Export(str(tmp))
         except Exception as exc:  # Tf.ErrorException: pxr's own message
             raise CourtsideError(f"USD could not write the file ({exc})", path) from None
         if not ok:
             raise CourtsideError("USD could not write the file", path)
-        try:
-            os.chmod(tmp, _file_mode(path))
-            os.replace(tmp, path)
-        except OSError as exc:
-            raise CourtsideError(f"cannot write the file ({exc.strerror or exc})", path) from None
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except OSError:
-            pass
-        raise
 
-
-def _file_mode(path: Path) -> int:
-    try:
-        return path.stat().st_mode & 0o777
-    except OSError:
-        umask = os.umask(0)
-        os.umask(umask)
-        return 0o666 & ~umask
+    write_atomic_path(path, export)
 
 
 # ------------------------------------------------------------------------------ the read paths
