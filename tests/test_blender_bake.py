@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import importlib.util
 import json
-import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -19,8 +18,7 @@ if str(REPO_ROOT) not in sys.path:
 
 import bpy  # noqa: E402
 
-import addon  # noqa: E402
-from addon.blender import bake, bake_ops, control_rig, convert, live_ops, network_ui  # noqa: E402
+from addon.blender import bake, bake_ops, control_rig, convert, live_ops  # noqa: E402
 from addon.blender.live_session import LiveSession  # noqa: E402
 from addon.core.control_curves import load_control_preset  # noqa: E402
 from addon.core.errors import CourtsideError  # noqa: E402
@@ -31,27 +29,8 @@ from addon.core.take import take_from_clip  # noqa: E402
 
 pytestmark = pytest.mark.blender
 
-CLIP = "06_02.bvh"
+from blender_fixtures import CLIP, armature, bundle, library, registered  # noqa: E402,F401
 POSITION_M = 1e-4
-
-
-@pytest.fixture(scope="module", autouse=True)
-def registered():
-    if not hasattr(bpy.types.Scene, "courtside"):
-        addon.register()
-    yield
-
-
-@pytest.fixture(scope="module")
-def library(tmp_path_factory, cmu) -> Path:
-    folder = tmp_path_factory.mktemp("bake_library")
-    shutil.copy2(cmu / CLIP, folder / CLIP)
-    return folder
-
-
-@pytest.fixture(scope="module")
-def bundle():
-    return network_ui.load_network(network_ui.default_network_path())
 
 
 @pytest.fixture(scope="module")
@@ -65,15 +44,6 @@ def synthesized(bundle):
 @pytest.fixture(scope="module")
 def clip_take(library):
     return take_from_clip(load_clip(library / CLIP))
-
-
-@pytest.fixture()
-def armature(library):
-    bpy.ops.wm.read_factory_settings(use_empty=True)
-    assert bpy.ops.courtside.import_clips(files=[{"name": CLIP}], directory=f"{library}/") == {'FINISHED'}
-    obj = next(o for o in bpy.data.objects if o.type == 'ARMATURE')
-    bpy.context.view_layer.objects.active = obj
-    return obj
 
 
 def world_heads(obj, names, frame: float) -> np.ndarray:

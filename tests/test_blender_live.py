@@ -4,7 +4,6 @@ recording to an Action, restoring on stop, and the modal operator driven with fa
 from __future__ import annotations
 
 import json
-import shutil
 import sys
 from pathlib import Path
 
@@ -17,43 +16,14 @@ if str(REPO_ROOT) not in sys.path:
 
 import bpy  # noqa: E402
 
-import addon  # noqa: E402
-from addon.blender import bake, control_rig, live_ops, live_session, live_ui, network_ui  # noqa: E402
+from addon.blender import bake, control_rig, live_ops, live_session, live_ui  # noqa: E402
 from addon.blender.curves import clip_channels  # noqa: E402
 from addon.blender.live_session import Character, LiveSession  # noqa: E402
 from addon.core.errors import CourtsideError  # noqa: E402
 
 pytestmark = pytest.mark.blender
 
-CLIP = "06_02.bvh"
-
-
-@pytest.fixture(scope="module", autouse=True)
-def registered():
-    if not hasattr(bpy.types.Scene, "courtside"):
-        addon.register()
-    yield
-
-
-@pytest.fixture(scope="module")
-def library(tmp_path_factory, cmu) -> Path:
-    folder = tmp_path_factory.mktemp("live_library")
-    shutil.copy2(cmu / CLIP, folder / CLIP)
-    return folder
-
-
-@pytest.fixture(scope="module")
-def bundle():
-    return network_ui.load_network(network_ui.default_network_path())
-
-
-@pytest.fixture()
-def armature(library):
-    bpy.ops.wm.read_factory_settings(use_empty=True)
-    assert bpy.ops.courtside.import_clips(files=[{"name": CLIP}], directory=f"{library}/") == {'FINISHED'}
-    obj = next(o for o in bpy.data.objects if o.type == 'ARMATURE')
-    assert obj.animation_data.action is not None
-    return obj
+from blender_fixtures import armature, bundle, library, registered  # noqa: E402,F401
 
 
 def pose_arrays(obj):
