@@ -102,6 +102,44 @@ def test_numpy_runtime_equals_torch_forward(tiny):
     assert np.abs(batched - network.forward(bundle, x, g)).max() < 1e-4
 
 
+@pytest.mark.parametrize("which", ["tiny", "default"])
+def test_runtime_batches_of_every_padding_tier_equal_row_by_row(which, request):
+    """Batches are padded to 4 / 8 / 16 / 24 columns inside (zero columns); every size gives each
+    character what it gets alone and what core.network.forward gives, and results are new arrays."""
+    bundle, _ = request.getfixturevalue(which)
+    runtime = Runtime(bundle)
+    rng = np.random.default_rng(3)
+    x = rng.normal(size=(40, bundle.layout.input_size))  # float64 in: converted
+    g = rng.normal(size=(40, bundle.layout.gating_size))
+    alone = np.concatenate([runtime.forward(x[i:i + 1], g[i:i + 1]) for i in range(40)])
+    assert np.abs(alone - network.forward(bundle, x, g)).max() < 1e-5
+    for rows in (2, 3, 4, 5, 8, 9, 10, 16, 17, 24, 25, 40):
+        got = runtime.forward(x[:rows], g[:rows])
+        assert got.shape == (rows, bundle.layout.output_size) and got.dtype == np.float32
+        assert np.abs(got - alone[:rows]).max() < 1e-5, rows
+        again = got.copy()
+        runtime.forward(x[rows:2 * rows] if 2 * rows <= 40 else x[:rows] * 0.5, g[:rows])
+        assert np.array_equal(got, again)  # not a view of the runtime's buffers
+    weights = runtime.expert_weights(g[:10])
+    assert np.allclose(weights.sum(axis=1), 1, atol=1e-6) and (weights > 0).all()
+    assert runtime.forward(x[:0], g[:0]).shape == (0, bundle.layout.output_size)
+
+
+def test_runtime_elu_is_bit_identical_to_the_where_form():
+    from addon.core.controller import _elu_into
+
+    rng = np.random.default_rng(0)
+    bits = rng.integers(0, 2 ** 32, size=1_000_000, dtype=np.uint64).astype(np.uint32)
+    x = np.concatenate([bits.view(np.float32), np.array(
+        [0.0, -0.0, 1e-45, -1e-45, 1e-38, -1e-38, -1e-8, -87.0, -88.8, -104.0, -np.inf, np.inf, 3e38, np.nan],
+        np.float32)])
+    expected = np.where(x > 0, x, np.expm1(np.minimum(x, 0)))
+    got = _elu_into(x, np.empty_like(x), np.empty_like(x))
+    nan = np.isnan(x)
+    assert np.array_equal(np.isnan(got), nan)  # NaN stays NaN (its payload may differ)
+    assert np.array_equal(got[~nan].view(np.uint32), expected[~nan].view(np.uint32))
+
+
 def test_rotations_from_axes_invert_the_posture_features(cmu):
     clip = load_clip(cmu / "06_02.bvh")
     g_rot, _ = clip.world()
