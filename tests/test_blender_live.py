@@ -106,6 +106,40 @@ def test_two_armatures_share_one_batched_controller(armature, bundle):
     session.stop()
 
 
+def test_two_armatures_share_one_ball_and_a_steal_moves_it(armature, bundle):
+    second = armature.copy()
+    second.data = armature.data
+    second.location = (0.0, -0.8, 0.0)  # beside the first, on its dribbling (right) hand's side
+    bpy.context.scene.collection.objects.link(second)
+    bpy.context.view_layer.update()
+    session = LiveSession(bundle, [armature, second], shared_ball=True).start()
+    assert session.shared_ball and session.controller.shared_ball and session.owner() == 0
+    roots = session.controller.root_pos
+    assert np.linalg.norm(roots[1, :2] - roots[0, :2]) == pytest.approx(0.8, abs=0.05)
+    ball = bpy.data.objects[live_session.SHARED_BALL]
+    assert [b for b in session.balls if b is not None] == [ball]
+    assert bpy.data.objects.get(f"{second.name} Live Ball") is None
+    session.recording = True
+    for _ in range(10):
+        session.tick()
+    assert session.owner() == 0
+    session.pressed.add("F")  # both characters on the keyboard steal; only the defender can
+    for ticks in range(1, 46):
+        results = session.tick()
+        if session.owner() == 1:
+            break
+    session.pressed.discard("F")
+    assert session.owner() == 1, "the second character never stole the ball"
+    print(f"\nlive steal: the ball changed hands after {ticks} ticks")
+    assert results[1].has_ball and not results[0].has_ball
+    np.testing.assert_allclose(np.array(ball.location), results[0].ball, atol=1e-5)
+    session.tick()
+    assert f"ball: {second.name}" in session.status
+    assert np.isfinite(np.stack(session.recordings[0].balls)).all()  # the one ball goes with the first take
+    assert np.isnan(np.stack(session.recordings[1].balls)).all()
+    session.stop()
+
+
 def _rig_run(armature, bundle, rig, ticks=45):
     session = LiveSession(bundle, [Character(armature, source=live_session.RIG, rig=rig)]).start()
     for _ in range(ticks):

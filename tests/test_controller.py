@@ -560,3 +560,119 @@ def test_synthesize_errors(tiny, tmp_path, capsys):
     assert "no such model bundle" in capsys.readouterr().err
     assert synthesize_cli("--controls", "shot", "--style", "lively", "--seed", "3", "--out", tmp_path / "x.bvh") == 2
     assert not (tmp_path / "x.bvh").exists()
+
+
+# -- spin ---------------------------------------------------------------------------------------------------------
+
+def _spin_run(bundle, skeleton, move_x, spin, before=45, after=45):
+    """`before` frames of move_x, then spin pressed for one frame (a released spin finishes its
+    revolution): the facing turned (degrees, unwrapped), root positions and toe tips after the press."""
+    c = settled(bundle, skeleton)
+    for _ in range(before):
+        r = c.step(DT, {"move_x": move_x})[0]
+    yaws, roots, feet = [math.atan2(r.facing[1], r.facing[0])], [r.root[:2]], [r.feet]
+    locked = c.locked[0].copy()
+    for f in range(after):
+        r = c.step(DT, {"move_x": move_x, "spin": spin if f == 0 else 0.0})[0]
+        yaws.append(math.atan2(r.facing[1], r.facing[0]))
+        roots.append(r.root[:2])
+        feet.append(r.feet)
+    turned = np.degrees(np.unwrap(yaws) - yaws[0])
+    return turned, np.array(roots), np.array(feet), locked
+
+
+def test_a_spin_turns_the_character_round_quickly_keeping_its_trajectory(default):
+    """spin drives the root's facing (540 deg/s, ramped over 0.1 s): a full turn within 1.5 s of the
+    press, standing (pivoting on the planted left foot for a left spin) and walking forward (the
+    travel direction kept in the world); the network's own facing takes over again afterwards."""
+    bundle, skeleton = default
+    for spin in (1.0, -1.0):
+        turned, roots, feet, locked = _spin_run(bundle, skeleton, 0.0, spin)
+        done = np.flatnonzero(np.abs(turned) >= 355.0)
+        assert len(done) and done[0] / 30 <= 1.5, (spin, np.abs(turned).max())
+        assert abs(abs(turned[-1]) - 360.0) < 10.0, turned[-1]  # one revolution, then it stops
+        assert np.abs(roots - roots[0]).max() < 0.35  # round the pivot foot, back where it was
+        end = done[0] + 1
+        side = 0 if spin > 0 else 1
+        assert locked[side]  # standing: both feet planted, the spin's side is the pivot ...
+        slide = np.linalg.norm(np.diff(feet[:end, side, :2], axis=0), axis=-1).sum()
+        assert slide < 0.05, slide  # ... and stays planted
+        assert feet[5:end - 5, 1 - side, 2].min() > feet[0, 1 - side, 2] + 0.02  # the other swings round, lifted
+        print(f"standing spin {spin:+.0f}: 355 deg after {done[0] / 30:.2f} s, final {turned[-1]:.1f} deg")
+    turned, roots, feet, _ = _spin_run(bundle, skeleton, 1.0, 1.0)
+    done = np.flatnonzero(turned >= 355.0)
+    assert len(done) and done[0] / 30 <= 1.5, turned.max()
+    velocity = np.diff(roots, axis=0) * 30
+    smooth = np.stack([np.convolve(velocity[:, k], np.ones(6) / 6, mode="valid") for k in range(2)], axis=-1)
+    window = smooth[:done[0] + 15]  # the spin and half a second after it
+    direction = np.degrees(np.arctan2(window[:, 1], window[:, 0]))
+    speed = np.linalg.norm(window, axis=-1)
+    print(f"walking spin: 355 deg after {done[0] / 30:.2f} s, travel direction drift {np.abs(direction).max():.1f} "
+          f"deg, speed {speed.min():.2f}..{speed.max():.2f} m/s, skating {foot_skating(feet[:done[0] + 1]):.3f} m/s")
+    assert np.abs(direction).max() < 20.0
+    assert speed.min() > 1.0
+
+
+# -- one shared ball ----------------------------------------------------------------------------------------------
+
+def _duel(bundle, skeleton, gap, frames, steal_from=None, controls_a=None):
+    """A (owner) at the origin facing +x and B `gap` m ahead facing A; B presses steal from frame
+    `steal_from`. Returns the controller and per frame: owner, ball, and the ball's clearance from
+    the floor and from both torsos."""
+    c = Controller(bundle, skeleton, characters=2, positions=[[0.0, 0.0], [gap, 0.0]], yaws=[0.0, math.pi],
+                   shared_ball=True)
+    s = c.settings
+    owners, balls, clear = [], [], []
+    for f in range(frames):
+        steal = steal_from is not None and f >= steal_from
+        a, b = c.step(DT, [controls_a or {}, {"steal": 1.0 if steal else 0.0}])
+        assert np.array_equal(a.ball, b.ball) and a.owner == b.owner and a.ball_free == b.ball_free
+        assert a.has_ball == (a.owner == 0) and b.has_ball == (b.owner == 1)
+        owners.append(-1 if a.owner is None else a.owner)
+        balls.append(a.ball)
+        gaps = [a.ball[2] - s.ball_radius]
+        for r in (a, b):
+            p, q = r.positions[c.root_joint], r.positions[c._neck]
+            t = np.clip(np.dot(r.ball - p, q - p) / np.dot(q - p, q - p), 0, 1)
+            gaps.append(np.linalg.norm(r.ball - (p + t * (q - p))) - s.torso_radius - s.ball_radius)
+        clear.append(min(gaps))
+    return c, np.array(owners), np.array(balls), np.array(clear)
+
+
+def test_shared_ball_a_defender_steals_it_with_hand_ik(default):
+    bundle, skeleton = default
+    c, owners, balls, clear = _duel(bundle, skeleton, 0.8, 75, steal_from=15)
+    assert (owners[:15] == 0).all()  # A dribbles
+    taken = np.flatnonzero(owners == 1)
+    assert len(taken), "B never got the ball"
+    seconds = (taken[0] - 15 + 1) / 30
+    print(f"steal at 0.8 m: B owns the ball {seconds:.2f} s after pressing steal")
+    assert seconds <= 1.0
+    assert (owners[taken[0]:] == 1).all()  # B keeps it (A cannot take it back: it does not steal)
+    assert clear.min() > -1e-6  # never below the floor, never inside a torso
+    assert np.abs(np.diff(balls, axis=0)).max() < 0.5  # no jump when it changes hands
+    assert c.steal_weight[1] == 0.0  # the owner's arm is the network's again
+
+
+def test_shared_ball_without_a_steal_or_out_of_reach_nothing_changes(default):
+    bundle, skeleton = default
+    _, owners, _, clear = _duel(bundle, skeleton, 0.8, 150)
+    assert (owners == 0).all() and clear.min() > -1e-6  # A keeps its dribble for 5 s
+    far, owners, balls, _ = _duel(bundle, skeleton, 3.0, 45, steal_from=5)
+    assert (owners == 0).all() and far.steal_weight.max() == 0.0
+    _, _, plain, _ = _duel(bundle, skeleton, 3.0, 45)
+    np.testing.assert_array_equal(balls, plain)  # a steal out of reach changes nothing at all
+
+
+def test_shared_ball_shots_free_the_ball_for_everyone(tiny):
+    bundle, skeleton = tiny
+    c = Controller(bundle, skeleton, characters=2, positions=[[0.0, 0.0], [0.0, 3.0]], shared_ball=True)
+    assert c.owner == 0
+    results = [c.step(DT, [{"hold": 1.0, "shoot": 1.0 if 5 <= f < 30 else 0.0}, {}]) for f in range(60)]
+    assert results[-1][0].owner is None and results[-1][1].owner is None
+    assert all(r[0].ball_free and not r[0].has_ball for r in results[-20:])
+    assert min(r[0].ball[2] for r in results) >= c.settings.ball_radius - 1e-9
+    alone = settled(bundle, skeleton).step(DT)[0]  # without a shared ball: its own ball, as before
+    assert alone.owner == 0 and alone.has_ball
+    with pytest.raises(ValueError, match="owner"):
+        Controller(bundle, skeleton, characters=2, shared_ball=True, owner=2)

@@ -70,7 +70,8 @@ def start_session(context) -> LiveSession:
     if active_session() is not None:
         raise CourtsideError("a live session is already running (ESC stops it)")
     session = LiveSession(scene_bundle(context), characters_from_context(context), scene=context.scene,
-                          user_styles=user_styles_folder())
+                          user_styles=user_styles_folder(),
+                          shared_ball=context.window_manager.courtside_live.shared_ball)
     session.start()
     _state.update(session=session, stop=False)
     return session

@@ -11,6 +11,9 @@ against the network's skeleton, takes their Actions off (kept for `stop()`), and
  2. controller: one `Controller.step(dt, [controls...])` for every character;
  3. pose write: `core.bonespace.pose_basis` with each armature's rest, written with
     `pose.bones.foreach_set` (rotation_quaternion, location), and each character's ball sphere.
+With `shared_ball` (the Live panel's "One Ball" checkbox, passed by the start operator) all characters play with one ball (`Controller(..., shared_ball=True)`, the first
+character starts with it, the others defend and steal it with the steal control): one sphere,
+"Courtside Live Ball", and the recording keeps the ball in the first character's take only.
 The milliseconds of each part are kept (`timings`, a running mean in `mean_ms`). With `recording`
 on, every tick's result (pose, ball, predicted contacts, phases and actions) is kept per
 character; `blender.bake.take_from_recording` turns it into a Take to bake. `stop()` restores each armature's Action, pose,
@@ -34,6 +37,7 @@ from . import anim, ball_object, control_rig
 from .convert import _object_transform, nearest_parents, rest_pose
 
 KEYBOARD, GAMEPAD, RIG = 'KEYBOARD', 'GAMEPAD', 'RIG'
+SHARED_BALL = "Courtside Live Ball"  # the one ball sphere of a shared-ball session
 SOURCES = (KEYBOARD, GAMEPAD, RIG)
 STEP_S = 1.0 / 30.0
 
@@ -115,7 +119,8 @@ def _remember_network_skeleton(bundle) -> None:
 class LiveSession:
     """Live synthesis on armatures; see the module docstring. Not thread-safe: main thread only."""
 
-    def __init__(self, bundle, characters, scene=None, user_styles=None, gamepads=None, settings=None):
+    def __init__(self, bundle, characters, scene=None, user_styles=None, gamepads=None, settings=None,
+                 shared_ball: bool = False):
         if not characters:
             raise CourtsideError("select at least one armature for a live session")
         self.bundle = bundle
@@ -123,6 +128,7 @@ class LiveSession:
         self.scene = scene or bpy.context.scene
         self.user_styles = user_styles
         self.settings = settings
+        self.shared_ball = bool(shared_ball)
         self.pressed: set = set()
         self.recording = False
         self.recordings: list[Recording] = []
@@ -164,7 +170,7 @@ class LiveSession:
         styles = [c.style or None for c in self.characters]
         self.controller = Controller(self.bundle, self.skeleton, characters=len(self.characters),
                                      style=styles, user_styles=self.user_styles, settings=self.settings,
-                                     positions=positions)
+                                     positions=positions, shared_ball=self.shared_ball)
         self._keyboards = [KeyboardMapper() for _ in self.characters]
         self._pads = [GamepadMapper() for _ in self.characters]
         self._rigs = [control_rig.RigSampler(c.rig) if c.source == RIG else None for c in self.characters]
@@ -181,7 +187,10 @@ class LiveSession:
                 anim_data.action = None  # the live pose must not be overwritten by the Action
             for pose_bone in c.armature.pose.bones:
                 pose_bone.rotation_mode = 'QUATERNION'
-        self.balls = [self._ball_object(c.armature) for c in self.characters]
+        if self.shared_ball:  # one ball, written from the first character's result (all are equal)
+            self.balls = [self._ball_object(None)] + [None] * (len(self.characters) - 1)
+        else:
+            self.balls = [self._ball_object(c.armature) for c in self.characters]
         self.recordings = [Recording() for _ in self.characters]
         self.results = self.controller.results()
         self._write(self.results)
@@ -201,7 +210,7 @@ class LiveSession:
         return np.array(out)
 
     def _ball_object(self, armature):
-        name = f"{armature.name} Live Ball"
+        name = SHARED_BALL if armature is None else f"{armature.name} Live Ball"
         obj = bpy.data.objects.get(name)
         if obj is None:
             obj = ball_object.new_ball(self.scene, name)
@@ -291,10 +300,12 @@ class LiveSession:
         t3 = time.perf_counter()
         self.ticks += 1
         if self.recording:
-            for rec, r in zip(self.recordings, self.results):
+            for i, (rec, r) in enumerate(zip(self.recordings, self.results)):
                 rec.rotations.append(np.array(r.rotations, dtype=np.float64))
                 rec.roots.append(np.array(r.root_translation, dtype=np.float64))
-                rec.balls.append(np.array(r.ball, dtype=np.float64))
+                # One shared ball is baked once, with the first character's take (unknown in the others').
+                rec.balls.append(np.full(3, np.nan) if self.shared_ball and i > 0 else
+                                 np.array(r.ball, dtype=np.float64))
                 rec.contacts.append(np.array(r.contacts, dtype=np.float64))
                 rec.phases.append(np.array(r.phases, dtype=np.float64))
                 rec.actions.append(np.array(r.actions, dtype=np.float64))
@@ -342,6 +353,12 @@ class LiveSession:
         i, c, p = self.mean_ms()
         return f"{i + c + p:.1f} ms/step (input {i:.1f}, network {c:.1f}, pose {p:.1f})"
 
+    def owner(self) -> int | None:
+        """The character holding the shared ball (None: free; without a shared ball: None)."""
+        if not self.shared_ball or self.controller is None:
+            return None
+        return self.controller.owner
+
     def _describe_sources(self) -> str:
         parts = []
         for c in self.characters:
@@ -351,6 +368,9 @@ class LiveSession:
                 parts.append(f"{c.armature.name}: rig '{c.rig.name}'")
             else:
                 parts.append(f"{c.armature.name}: keyboard")
+        if self.shared_ball and self.controller is not None:
+            owner = self.controller.owner
+            parts.append("ball: free" if owner is None else f"ball: {self.characters[owner].armature.name}")
         return ", ".join(parts)
 
     def header_text(self) -> str:
@@ -372,4 +392,4 @@ class LiveSession:
 
 
 __all__ = ["LiveSession", "Character", "Recording", "skeleton_from_armature",
-           "KEYBOARD", "GAMEPAD", "RIG", "SOURCES", "STEP_S"]
+           "KEYBOARD", "GAMEPAD", "RIG", "SOURCES", "STEP_S", "SHARED_BALL"]

@@ -3,7 +3,8 @@
 
 Per armature (`object.courtside_live`): source (keyboard, gamepad slot, Control Rig) and style
 preset (shipped `presets/styles` plus the user's). The running session's numbers are on
-`window_manager.courtside_live` (not saved, not undone).
+`window_manager.courtside_live` (not saved, not undone), with the "One Ball" option (`shared_ball`:
+the characters of the next session share one ball; the first selected one starts with it).
 User style presets live in `<extension user folder>/styles` when installed as an extension, else in
 the preferences' folder, else in `<temp>/courtside-styles` (from the source tree).
 """
@@ -80,6 +81,9 @@ class COURTSIDE_PG_live_status(bpy.types.PropertyGroup):
     ms_network: bpy.props.FloatProperty(name="Network ms", precision=2)
     ms_pose: bpy.props.FloatProperty(name="Pose ms", precision=2)
     status: bpy.props.StringProperty(name="Status")
+    shared_ball: bpy.props.BoolProperty(
+        name="One Ball", default=False,
+        description="The characters share one ball: the first starts with it, the others defend and steal it (F)")
 
 
 def _slug(name: str) -> str:
@@ -163,6 +167,9 @@ class COURTSIDE_PT_live(SidebarPanel, bpy.types.Panel):
         row.operator(control_rig.COURTSIDE_OT_load_control_preset.bl_idname, text="Preset", icon='PRESET')
         layout.operator(COURTSIDE_OT_save_style_preset.bl_idname, icon='FILE_TICK')
         status = context.window_manager.courtside_live
+        row = layout.row()
+        row.enabled = live_ops.active_session() is None
+        row.prop(status, "shared_ball")
         row = layout.row(align=True)
         if live_ops.active_session() is None:
             row.operator(live_ops.COURTSIDE_OT_live_start.bl_idname, icon='PLAY')

@@ -12,6 +12,9 @@ One network frame, for all characters at once:
  1. The controls become a target trajectory (travel velocity in the heading frame, facing with turn
     and spin, actions, dribble pivot), blended into the predicted future samples PFNN-style:
     positions through their per-sample deltas, weights 1 - (1 - tau)^bias growing from now to +1 s.
+    A spin turns the character itself: rigidly (root, posture, foot locks, held ball, past facings)
+    about its planted foot when standing or its root when moving, the travel velocity held in the
+    world, the network's own root motion blended back in when the spin is done.
  2. The inputs are built from the buffers exactly as `training/dataset.py: variant_features` builds
     a row from mocap (`core.motion_features` conventions: root frame x forward, y left, z up; keys
     at -30 .. +30 frames; ball keys -30 .. 0 with w = clamp(1 - distance / 1.25 m)), normalised.
@@ -31,6 +34,8 @@ One network frame, for all characters at once:
     predicted ball-floor contact; a shot releases it into a ballistic flight with floor bounces; a
     catch (hand contact predicted near the ball) hands it back. Never below the floor
     (z >= radius) and never inside the torso (a capsule from the hips to the neck).
+    With `shared_ball` the characters share one ball and an owner: the others see it where it is,
+    and a defender's steal guides its nearer hand to the ball (arm two-bone IK) and takes it.
 See docs/runtime.md for the conventions, the settings and the measured numbers.
 """
 from __future__ import annotations
@@ -333,6 +338,22 @@ class ControllerSettings:
     pivot_height: tuple = (0.34, 0.94)
     pivot_momentum: tuple = (0.9, 2.5)
     warmup_s: float = 1.0  # neutral frames run at reset so the first pose is settled
+    # Spin (the triggers): the spin drives the root's facing itself, the character turning rigidly about
+    # the planted foot (standing) or the root (moving), the travel velocity kept in the world.
+    spin_ramp_s: float = 0.1  # the spin's angular speed (and its weight) ramps in over this ...
+    spin_blend_out_s: float = 0.25  # ... and its weight back to the network's own root motion over this
+    spin_velocity_tau_s: float = 0.5  # the world travel velocity held in a spin follows the stick this slowly
+    spin_pivot_speed: float = 0.5  # m/s: slower spins pivot on the planted foot, faster ones about the root
+    spin_swing_lift_m: float = 0.06  # the free foot is lifted this much while the body pivots on the other
+    spin_pivot_reach_m: float = 0.5  # a planted foot farther than this from the root is no pivot
+    # Several characters, one ball (`Controller(..., shared_ball=True)` or this): the owner plays as alone,
+    # the others defend (they see the ball where it is; their ball outputs do not move it).
+    shared_ball: bool = False
+    steal_reach_m: float = 1.3  # steal: the ball within this, horizontally, of the stealing shoulder
+    steal_blend_in_s: float = 0.15  # the arm IK to the ball blends in over this ...
+    steal_blend_out_s: float = 0.2  # ... and out over this
+    handover_s: float = 0.25  # a stolen ball goes from the stealer's palm to its network's ball over this
+    steal_cooldown_s: float = 0.5  # who just lost the ball cannot steal it back this soon
 
 
 @dataclass
@@ -353,6 +374,8 @@ class StepResult:
     velocity: np.ndarray  # (2,) the root's current velocity on the floor (world)
     feet: np.ndarray  # (2, 3) left and right foot ends (toe tips), as the contact detector measures them
     frame: int  # network frames run so far
+    has_ball: bool = False  # this character controls the ball (its own, or the shared one)
+    owner: int | None = None  # who controls the ball: the shared ball's owner (None: free); alone: self or None
 
 
 # -- skeletons ------------------------------------------------------------------------------------------
@@ -465,15 +488,21 @@ class Controller:
     user_styles the user's style preset folder (the Blender side passes its extension user folder)
     inputs      raw network input rows (x (N, in), g (N, gating)) to start from instead of the
                 training data's mean pose (the tests start from dataset rows)
+    shared_ball True: the characters share one ball (default: `settings.shared_ball`); the character
+                `owner` (default 0, None: a free ball) starts with it, the others defend and can steal
     """
 
     def __init__(self, bundle, skeleton: Skeleton | None = None, characters: int = 1, style=None,
                  settings: ControllerSettings | None = None, positions=None, yaws=None, user_styles=None,
-                 inputs=None):
+                 inputs=None, shared_ball: bool | None = None, owner: int | None = 0):
         self.bundle = bundle if isinstance(bundle, Bundle) else load_bundle(bundle)
         self.layout = self.bundle.layout
         self.runtime = Runtime(self.bundle)
         self.settings = settings or ControllerSettings()
+        self.shared_ball = bool(self.settings.shared_ball if shared_ball is None else shared_ball)
+        if owner is not None and not 0 <= int(owner) < int(characters):
+            raise ValueError(f"ball owner {owner} is not one of the {characters} characters")
+        self._start_owner = None if owner is None else int(owner)
         skeleton = getattr(skeleton, "skeleton", skeleton)  # a Clip of the character will do
         self.skeleton = skeleton if skeleton is not None else skeleton_for_bundle(self.bundle)
         names = self.skeleton.names
@@ -502,6 +531,13 @@ class Controller:
                 k = self.parents[k]
         self.posture_index = np.array([names.index(b) for b in self.layout.posture_bones])
         self.other_index = np.array([j for j in range(len(names)) if j not in set(self.posture_index)], dtype=int)
+        # ... posed level by level (a level's parents are posed already), one product per level.
+        self._other_levels, posed, waiting = [], set(self.posture_index.tolist()), list(self.other_index)
+        while waiting:
+            level = [j for j in waiting if self.parents[j] < 0 or self.parents[j] in posed]
+            self._other_levels.append((np.array(level), self.parents[level]))
+            posed.update(level)
+            waiting = [j for j in waiting if j not in posed]
         self.root_joint = int(np.flatnonzero(self.parents < 0)[0])
         self.root_in_posture = int(np.flatnonzero(self.posture_index == self.root_joint)[0]) \
             if self.root_joint in self.posture_index else None
@@ -512,8 +548,16 @@ class Controller:
         offsets = self.skeleton.offsets
         self._leg_length = [0.0 if c is None else float(np.linalg.norm(offsets[c[1]]) + np.linalg.norm(offsets[c[2]]))
                             for c in self._legs]
+        # The legs the foot IK works on, as arrays so both legs go through one pass.
+        self._leg_sides = np.array([k for k, c in enumerate(self._legs) if c is not None], dtype=int)
+        self._leg_chains = np.array([c for c in self._legs if c is not None], dtype=int).reshape(-1, 3)
+        self._leg_lengths = np.array([self._leg_length[k] for k in self._leg_sides])
         self._hands = [names.index(self.roles[f"{s}_hand"]) if self.roles.get(f"{s}_hand") in names else None
                        for s in ("left", "right")]
+        self._arms = []  # (upper arm, forearm, hand) per side, for the steal's arm IK
+        for side in ("left", "right"):
+            chain = [self.roles.get(f"{side}_{part}") for part in ("upper_arm", "forearm", "hand")]
+            self._arms.append([names.index(n) for n in chain] if all(n in names for n in chain) else None)
         self._hand_dir = [self._child_direction(h) for h in self._hands]
         self._feet = []
         for side in ("left", "right"):
@@ -573,6 +617,19 @@ class Controller:
         self.heading = self.root_yaw.copy()
         self.spin_offset = np.zeros(n)
         self.spin_goal = np.zeros(n)
+        self.spin_speed = np.zeros(n)  # rad/s, signed (positive: left)
+        self.spin_weight = np.zeros(n)  # 0: the network's own root motion, 1: the spin's
+        self.spin_velocity = np.zeros((n, 2))  # the world travel velocity held during a spin
+        self.pivot_side = np.full(n, -1)  # the foot the spin pivots on (0 left, 1 right, -1 the root)
+        self._spin_step = np.zeros(n)
+        self._heading_step = np.zeros(n)
+        self._pivot_weight = np.zeros(n)
+        self.steal_weight = np.zeros(n)  # the steal's arm IK, 0..1
+        self.steal_side = np.zeros(n, dtype=int)  # the stealing hand (0 left, 1 right)
+        self.steal_block = np.zeros(n)  # seconds until the character may steal (it just lost the ball)
+        self.owner = self._start_owner if self.shared_ball else None
+        self._handover_left = 0.0
+        self._handover_offset = np.zeros(3)
         self.pending_turn = np.zeros(n)
         self.frame = 0
         self._accumulator = 0.0
@@ -660,6 +717,16 @@ class Controller:
         self.phase_hist = _interpolate_keys(phases[:, :PAST_KEYS + 1], KEY_STEP)
         self.phase_future = phases[:, PAST_KEYS:].copy()
         self.actions = control[:, PAST_KEYS, ACTIONS].copy()
+        if self.shared_ball:  # one ball: the owner's (character 0's when none owns it), seen by everyone
+            source = 0 if self.owner is None else self.owner
+            for a in (self.ball_hist, self.ball_vel_hist, self.ball_pos, self.ball_vel):
+                a[:] = a[source]
+            self.ball_free[:] = self.owner is None
+            if self.owner is not None and not known[self.owner, -1, 0]:  # the owner's row has no ball: in front
+                self.ball_pos[:] = self.root_pos[self.owner] + [0.0, 0.0, 0.5]
+                self.ball_pos[:, :2] += 0.3 * facing[self.owner]
+                self.ball_hist[:] = self.ball_pos[:, None]
+                self.ball_vel[:], self.ball_vel_hist[:] = 0.0, 0.0
 
     def _control_to_world(self, control, facing, origin):
         """Control rows (N, K, 17) in the root frames `facing` at `origin` -> world rows."""
@@ -738,6 +805,7 @@ class Controller:
 
     def _tick(self, values: np.ndarray, heading_step=None):
         self._blend_target(values, heading_step)
+        self._spin_root()
         x, g = self.build_inputs()
         x_norm, g_norm = self.runtime.normalise(x, g)
         self._apply_style(x_norm)
@@ -769,34 +837,21 @@ class Controller:
         rate = turn * s.turn_rate
         step = rate * DT if heading_step is None else np.where(np.isnan(heading_step), rate * DT, heading_step)
         self.heading = self.heading + step
-        spinning = np.abs(spin) > 0.05
-        direction = np.sign(np.where(spinning, spin, self.spin_goal - self.spin_offset))
-        self.spin_offset = self.spin_offset + np.where(spinning, spin * s.spin_rate * DT, 0.0)
-        # Released: finish the turn to the next whole revolution in the spin's direction.
-        goal = np.where(direction > 0, np.ceil(self.spin_offset / (2 * np.pi) - 1e-9),
-                        np.floor(self.spin_offset / (2 * np.pi) + 1e-9)) * 2 * np.pi
-        self.spin_goal = np.where(spinning, goal, self.spin_goal)
-        free = ~spinning & (np.abs(self.spin_goal - self.spin_offset) > 1e-9)
-        step = np.clip(self.spin_goal - self.spin_offset, -s.spin_rate * DT, s.spin_rate * DT)
-        self.spin_offset = np.where(free, self.spin_offset + step, self.spin_offset)
-        done = ~spinning & (np.abs(self.spin_goal - self.spin_offset) <= 1e-9)
-        self.spin_offset = np.where(done, 0.0, self.spin_offset)
-        self.spin_goal = np.where(done, 0.0, self.spin_goal)
-        # Target over the 30 future samples.
+        self._heading_step = step
+        self._spin_control(spin)
+        # Target over the 30 future samples. The facing is the heading plus the spin so far: the spin
+        # itself turns the root (`_spin_root`), so the network is asked to keep the facing it has.
         tau = np.arange(1, PAST + 1) / FPS  # (30,)
         heading = self.heading[:, None] + rate[:, None] * tau  # (N, 30)
-        spin_rate = np.where(spinning, spin * s.spin_rate, direction * s.spin_rate * free)
-        spin_future = self.spin_offset[:, None] + spin_rate[:, None] * tau
-        spin_future = np.where(spinning[:, None], spin_future,
-                               np.where(direction[:, None] > 0, np.minimum(spin_future, self.spin_goal[:, None]),
-                                        np.maximum(spin_future, self.spin_goal[:, None])))
-        facing = _yaw_vec(heading + spin_future)  # (N, 30, 2)
+        facing = _yaw_vec(heading + self.spin_offset[:, None])  # (N, 30, 2)
         speed = magnitude * (s.walk_speed + sprint * (s.sprint_speed - s.walk_speed))
         m_dir = _unit(move)
         c, si = np.cos(heading), np.sin(heading)
         velocity = np.stack([c * m_dir[:, None, 0] - si * m_dir[:, None, 1],
                              si * m_dir[:, None, 0] + c * m_dir[:, None, 1]], axis=-1) * speed[:, None, None]
-        has_ball = (~self.ball_free).astype(float)
+        has_ball = self.has_ball.astype(float)
+        self._spin_travel(velocity[:, 0])
+        self._steal_control(values[:, 11])
         moving = _smoothstep(np.minimum(speed, 1.0))
         actions = np.zeros((n, len(LABELS)))
         actions[:, STAND], actions[:, MOVE] = 1.0 - moving, moving
@@ -812,6 +867,9 @@ class Controller:
 
         w_pos, w_dir, w_vel, w_act = (weight(b) for b in (s.position_bias, s.direction_bias, s.velocity_bias,
                                                              s.action_bias))
+        if self.spin_weight.any():  # spinning: the future is the held travel and facing, not the network's
+            ws = self.spin_weight[:, None, None]
+            w_pos, w_dir, w_vel = (np.maximum(w, ws) for w in (w_pos, w_dir, w_vel))
         pred = self.traj[:, NOW:, 0:2]
         deltas = np.diff(pred, axis=1)
         blended = deltas + (velocity * DT - deltas) * w_pos
@@ -839,6 +897,172 @@ class Controller:
                 future[..., column] += (goal[:, None] - future[..., column]) * wv
         self._shoot_input = shoot
 
+    # ---- spin ----
+    def _spin_control(self, spin):
+        """The spin's angle (`spin_offset`) and angular speed from the spin trigger: held, it turns
+        at `spin * spin_rate` (ramping in over `spin_ramp_s`); released, it finishes the revolution in
+        the spin's direction, slowing into it. Leaves this frame's turn in `_spin_step`."""
+        s = self.settings
+        spinning = np.abs(spin) > 0.05
+        remaining = self.spin_goal - self.spin_offset
+        finishing = ~spinning & (np.abs(remaining) > 1e-9)
+        direction = np.sign(np.where(spinning, spin, remaining))
+        accel = s.spin_rate / max(s.spin_ramp_s, 1e-6)
+        # Finishing: the speed that stops at the goal under the ramp's deceleration (never below 10 %).
+        stopping = np.maximum(np.sqrt(2.0 * accel * np.abs(remaining)), 0.1 * s.spin_rate)
+        want = np.where(spinning, spin * s.spin_rate,
+                        np.where(finishing, direction * np.minimum(s.spin_rate, stopping), 0.0))
+        self.spin_speed = self.spin_speed + np.clip(want - self.spin_speed, -accel * DT, accel * DT)
+        step = self.spin_speed * DT
+        # Released: never past the goal (the next whole revolution in the spin's direction).
+        step = np.where(finishing, np.where(direction > 0, np.clip(step, 0.0, remaining),
+                                            np.clip(step, remaining, 0.0)), step)
+        step = np.where(spinning | finishing, step, 0.0)
+        self.spin_offset = self.spin_offset + step
+        goal = np.where(direction > 0, np.ceil(self.spin_offset / (2 * np.pi) - 1e-9),
+                        np.floor(self.spin_offset / (2 * np.pi) + 1e-9)) * 2 * np.pi
+        self.spin_goal = np.where(spinning, goal, self.spin_goal)
+        done = ~spinning & (np.abs(self.spin_goal - self.spin_offset) <= 1e-9)
+        self.spin_offset = np.where(done, 0.0, self.spin_offset)
+        self.spin_goal = np.where(done, 0.0, self.spin_goal)
+        self.spin_speed = np.where(done, 0.0, self.spin_speed)
+        self._spin_step = step
+        active = np.abs(step) > 0
+        starting = active & (self.spin_weight == 0)
+        if starting.any():  # the travel velocity at the start is held (the network's current one)
+            self.spin_velocity[starting] = self.traj[starting, NOW, 4:6]
+            self.pivot_side[starting] = -1
+        rise, fall = DT / max(s.spin_ramp_s, 1e-6), DT / max(s.spin_blend_out_s, 1e-6)
+        self.spin_weight = np.clip(self.spin_weight + np.where(active, rise, -fall), 0.0, 1.0)
+
+    def _spin_travel(self, target_velocity):
+        """The travel velocity a spin keeps in the world follows the stick's target slowly."""
+        spinning = self.spin_weight > 0
+        if spinning.any():
+            k = 1.0 - math.exp(-DT / max(self.settings.spin_velocity_tau_s, 1e-6))
+            self.spin_velocity[spinning] += (target_velocity[spinning] - self.spin_velocity[spinning]) * k
+
+    def _spin_root(self):
+        """Turn each spinning character rigidly by this frame's spin: about its planted foot when slow
+        (`spin_pivot_speed`), about the root when moving; root, facing, posture, a held ball, the past
+        facings and (pivoting) the foot locks go round together, so in the root frame the body and its
+        facing history are unchanged and the world trajectory (positions, velocities) turns the other
+        way: the network keeps its posture and its travel."""
+        step = self._spin_step
+        turning = np.abs(step) > 0
+        self._pivot_weight = np.zeros(self.n)
+        if not turning.any():
+            return
+        s = self.settings
+        # The pivot foot: kept while it stays locked; else the spin's side (left for a left spin), else the other.
+        keep = (self.pivot_side >= 0) & self.locked[np.arange(self.n), np.maximum(self.pivot_side, 0)]
+        first = np.where(step > 0, 0, 1)
+        choice = np.where(self.locked[np.arange(self.n), first], first,
+                          np.where(self.locked[np.arange(self.n), 1 - first], 1 - first, -1))
+        self.pivot_side = np.where(turning, np.where(keep, self.pivot_side, choice), self.pivot_side)
+        foot = self.lock_pos[np.arange(self.n), np.maximum(self.pivot_side, 0)]
+        # A foot (far) away from the root is no pivot: the body would swing round it.
+        near = np.linalg.norm(foot[:, :2] - self.root_pos[:, :2], axis=-1) < s.spin_pivot_reach_m
+        self.pivot_side = np.where(near, self.pivot_side, -1)
+        on_foot = self.pivot_side >= 0
+        speed = np.linalg.norm(self.spin_velocity, axis=-1)
+        self._pivot_weight = np.where(turning & on_foot, 1.0 - _smoothstep(speed / max(s.spin_pivot_speed, 1e-6)),
+                                      0.0)
+        pivot = self.root_pos + (foot - self.root_pos) * self._pivot_weight[:, None]
+        pivot[:, 2] = 0.0
+        c, si = np.cos(step), np.sin(step)
+
+        def about(points, rows, shift=True):  # turn (rows, ..., 3) points about the pivot (vectors: shift=False)
+            p = pivot[rows].reshape((-1,) + (1,) * (points.ndim - 2) + (3,)) if shift else 0.0
+            cc = c[rows].reshape((-1,) + (1,) * (points.ndim - 2))
+            ss = si[rows].reshape((-1,) + (1,) * (points.ndim - 2))
+            d = points - p
+            out = np.array(points)
+            out[..., 0] = cc * d[..., 0] - ss * d[..., 1]
+            out[..., 1] = ss * d[..., 0] + cc * d[..., 1]
+            if shift:
+                out[..., :2] += p[..., :2]
+            return out
+
+        rows = np.flatnonzero(turning)
+        self.root_pos[rows] = about(self.root_pos[rows], rows)
+        self.root_yaw[rows] = _wrap(self.root_yaw[rows] + step[rows])
+        self.posture[rows, :, 0] = about(self.posture[rows, :, 0], rows)
+        for k in (1, 2, 3):
+            self.posture[rows, :, k] = about(self.posture[rows, :, k], rows, shift=False)
+        pivots = rows[self._pivot_weight[rows] > 0]  # pivoting: the locks go round (the pivot's stays)
+        if len(pivots):
+            self.lock_pos[pivots] = about(self.lock_pos[pivots], pivots)
+        self.traj[rows, NOW, 0:2] = self.root_pos[rows, :2]
+        # The past facings go round too: the network, which never saw a turn this fast, sees none (its
+        # past positions and velocities stay where they were in the world).
+        facings = np.concatenate([self.traj[rows, :NOW, 2:4], np.zeros((len(rows), NOW, 1))], axis=-1)
+        self.traj[rows, :NOW, 2:4] = about(facings, rows, shift=False)[..., :2]
+        self.traj[rows, NOW, 2:4] = _yaw_vec(self.root_yaw[rows])
+        for i in rows:  # a ball the character holds goes round with it
+            if not self.has_ball[i]:
+                continue
+            ball_rows = slice(None) if self.shared_ball else [i]
+            sel = np.full(len(self.ball_pos[ball_rows]), i)
+            for a, shift in ((self.ball_pos, True), (self.ball_vel, False)):
+                a[ball_rows] = about(a[ball_rows], sel, shift)
+            self.ball_hist[ball_rows, PAST] = self.ball_pos[ball_rows]
+            self.ball_vel_hist[ball_rows, PAST] = self.ball_vel[ball_rows]
+
+    # ---- steal ----
+    @property
+    def has_ball(self) -> np.ndarray:
+        """(N,) bool: the character controls a ball (its own; with a shared ball: it is the owner)."""
+        if self.shared_ball:
+            return np.arange(self.n) == (-1 if self.owner is None else self.owner)
+        return ~self.ball_free
+
+    def _steal_control(self, steal):
+        """Shared ball: a character without the ball pressing steal with the ball in reach of a
+        shoulder reaches for it with the nearer hand (the arm IK's weight blends in)."""
+        if not self.shared_ball:
+            return
+        s = self.settings
+        ball = self.ball_pos[0]
+        shoulders = np.full((self.n, 2, 3), np.inf)
+        for side, chain in enumerate(self._arms):
+            if chain is not None:
+                shoulders[:, side] = self.g_pos[:, chain[0]]
+        flat = np.linalg.norm(shoulders[..., :2] - ball[:2], axis=-1)  # (N, 2)
+        nearer = np.argmin(flat, axis=1)
+        reach = flat[np.arange(self.n), nearer] < s.steal_reach_m
+        self.steal_block = np.maximum(self.steal_block - DT, 0.0)
+        want = (np.asarray(steal) > 0.5) & reach & ~self.has_ball & (self.steal_block <= 0)
+        fresh = want & (self.steal_weight == 0)
+        self.steal_side = np.where(fresh, nearer, self.steal_side)
+        rise, fall = DT / max(s.steal_blend_in_s, 1e-6), DT / max(s.steal_blend_out_s, 1e-6)
+        self.steal_weight = np.clip(self.steal_weight + np.where(want, rise, -fall), 0.0, 1.0)
+
+    def _arm_ik_step(self, g_rot, g_pos) -> bool:
+        """The steal: the stealing hand's palm is guided to the ball's surface (the ball where it will
+        be this frame), by the steal weight; the hand keeps its world rotation."""
+        active = self.steal_weight > 0
+        if not active.any():
+            return False
+        ball = self.ball_pos + self.ball_vel * DT
+        changed = False
+        left = np.stack([-np.sin(self.root_yaw), np.cos(self.root_yaw), np.zeros(self.n)], axis=-1)
+        for side, chain in enumerate(self._arms):
+            rows = active & (self.steal_side == side)
+            if chain is None or self._hands[side] is None or not rows.any():
+                continue
+            upper, middle, hand = chain
+            palm_offset = HAND_OFFSET * (_matrix(g_rot[:, self._hands[side]]) @ self._hand_dir[side])
+            shoulder, wrist = g_pos[:, upper], g_pos[:, hand]
+            surface = ball - self.settings.ball_radius * _unit(ball - shoulder)
+            goal = wrist + (surface - palm_offset - wrist) * self.steal_weight[:, None]
+            elbow, swing = two_bone_ik(shoulder, g_pos[:, middle], wrist, goal, left)
+            elbow = np.where(rows[:, None], elbow, quat.identity())
+            swing = np.where(rows[:, None], swing, quat.identity())
+            apply_two_bone(g_rot, upper, middle, elbow, swing)
+            changed = True
+        return changed
+
     # ---- network outputs -> state ----
     def apply_outputs(self, y: np.ndarray, values: np.ndarray | None = None):
         """Advance the state by one frame with the raw (de-normalised) outputs y (N, out)."""
@@ -849,14 +1073,23 @@ class Controller:
         old_facing = _yaw_vec(self.root_yaw)
         delta = np.zeros((n, 3))
         delta[:, :2] = root[:, 0:2] * fade[:, None]
-        self.root_pos = self.root_pos + _to_world(old_facing, delta)
-        self.root_yaw = _wrap(self.root_yaw + root[:, 2] * fade)
+        delta = _to_world(old_facing, delta)
+        dyaw = root[:, 2] * fade
+        ws = self.spin_weight
+        spin = ws.any()
+        if spin:  # a spin turns the root itself (`_spin_root`) and keeps the travel velocity in the world
+            delta[:, :2] += (self.spin_velocity * DT - delta[:, :2]) * ws[:, None]
+            dyaw = dyaw + (self._heading_step - dyaw) * ws
+        self.root_pos = self.root_pos + delta
+        self.root_yaw = _wrap(self.root_yaw + dyaw)
         facing = _yaw_vec(self.root_yaw)
         # Trajectory: one sample on; the current one from the root output; the future predicted.
         current = np.zeros((n, CONTROL_PER_KEY))
         current[:, 0:2] = self.root_pos[:, :2]
         current[:, 2:4] = facing
         current[:, 4:6] = _to_world(facing, root[:, 3:5])
+        if spin:
+            current[:, 4:6] += (self.spin_velocity - current[:, 4:6]) * ws[:, None]
         current[:, 6:8] = _to_world(facing, root[:, 5:7])
         current[:, 8] = root[:, 7]
         current[:, 9:11] = _to_world(facing, root[:, 8:10])
@@ -895,9 +1128,10 @@ class Controller:
         s, n = self.settings, self.n
         g_rot = np.empty_like(self.local_rot)
         g_rot[:, self.posture_index] = rotations_from_axes(self.posture[:, :, 1], self.posture[:, :, 2])
-        for j in self.other_index:  # bones the network does not predict keep their local rotation
-            p = self.parents[j]
-            g_rot[:, j] = self.local_rot[:, j] if p < 0 else quat.multiply(g_rot[:, p], self.local_rot[:, j])
+        for joints, parents in self._other_levels:  # bones the network does not predict keep their local rotation
+            local = self.local_rot[:, joints]
+            g_rot[:, joints] = np.where((parents < 0)[None, :, None], local,
+                                        quat.multiply(g_rot[:, np.maximum(parents, 0)], local))
         root = np.empty((n, 3))
         if self.root_in_posture is not None:
             root[:] = self.posture[:, self.root_in_posture, 0]
@@ -905,6 +1139,8 @@ class Controller:
             root[:] = self.root_pos + self.skeleton.offsets[self.root_joint]
         g_pos = self._positions(g_rot, root)
         if s.foot_ik and self._ik_step(g_rot, g_pos):
+            g_pos = self._positions(g_rot, root)
+        if self._arm_ik_step(g_rot, g_pos):
             g_pos = self._positions(g_rot, root)
         self.local_rot = self._locals(g_rot)
         self.root_translation = root
@@ -933,63 +1169,69 @@ class Controller:
         without stretching beyond `max_leg_extension` slides just enough. Returns whether a leg
         changed."""
         s = self.settings
-        on = self.contacts[:, :2] > s.contact_threshold
-        changed = False
+        sides = self._leg_sides
+        if not len(sides):
+            return False
+        upper, middle, end = self._leg_chains.T  # (S,) joint indices per side
+        on = self.contacts[:, sides] > s.contact_threshold  # (N, S)
         right = np.stack([np.sin(self.root_yaw), -np.cos(self.root_yaw), np.zeros(self.n)], axis=-1)
-        ends = self._foot_ends(g_rot, g_pos)
-        for side, chain in enumerate(self._legs):
-            if chain is None:
-                continue
-            upper, middle, end = chain
-            toe = ends[:, side]
-            previous = self.lock_weight[:, side]
-            start = on[:, side] & ~self.locked[:, side]
-            # A new lock starts where the toe is shown (still blending out of an old lock: there).
-            shown = toe + (self.lock_pos[:, side] - toe) * previous[:, None]
-            self.lock_pos[start, side, :2] = shown[start, :2]
-            self.lock_pos[start, side, 2] = np.maximum(toe[start, 2], s.floor)
-            self.locked[:, side] = on[:, side]
-            grow = self.locked[:, side]
-            # The lock slides after the network's toe once it is lock_max_offset_m away on the floor.
-            offset = self.lock_pos[:, side, :2] - toe[:, :2]
-            far = np.linalg.norm(offset, axis=-1)
-            pull = np.where(grow & (far > s.lock_max_offset_m), 1.0 - s.lock_max_offset_m / np.maximum(far, 1e-9), 0.0)
-            self.lock_pos[:, side, :2] -= offset * pull[:, None]
-            self.unlocked_s[:, side] = np.where(grow, 0.0, self.unlocked_s[:, side] + DT)
-            # Released: the weight follows the toe's lift (none of the slide back happens on the floor),
-            # drops at most at the blend-out rate, and is gone after lock_hold_s.
-            lifted = 1.0 - _smoothstep((toe[:, 2] - self.lock_pos[:, side, 2]) / s.lock_lift_m)
-            release = np.minimum(previous, np.maximum(previous - DT / s.lock_blend_out_s, lifted))
-            release = np.minimum(release, np.clip(1.0 - self.unlocked_s[:, side] / s.lock_hold_s, 0.0, 1.0))
-            # A lock starts where the toe is shown, so it holds at once (no blend in, no jump).
-            w = np.where(grow, 1.0, release)
-            self.lock_weight[:, side] = w
-            target = toe + (self.lock_pos[:, side] - toe) * w[:, None]
-            # Letting go, the toe lifts as the network lifts it while it slides back under the leg.
-            target[:, 2] = np.maximum(np.where(grow, target[:, 2], np.maximum(target[:, 2], toe[:, 2])), s.floor)
-            active = (w > 0) & np.any(np.abs(target - toe) > 1e-6, axis=-1)
-            if not active.any():
-                continue
-            ankle, hip_pos = g_pos[:, end], g_pos[:, upper]
-            goal = target - (toe - ankle)
-            reach = np.linalg.norm(goal - hip_pos, axis=-1)
-            limit = s.max_leg_extension * self._leg_length[side]
-            over = reach > limit
-            if over.any():  # slide the lock horizontally towards the hip, just enough
-                d = goal - hip_pos
-                flat = np.linalg.norm(d[:, :2], axis=-1)
-                allowed = np.sqrt(np.maximum(limit ** 2 - d[:, 2] ** 2, 0.0))
-                fixed = goal.copy()
-                fixed[:, :2] = hip_pos[:, :2] + d[:, :2] * (allowed / np.maximum(flat, 1e-9))[:, None]
-                shift = np.where(over[:, None], fixed - goal, 0.0)
-                goal = goal + shift
-                self.lock_pos[:, side] += shift / np.maximum(w, 1e-3)[:, None]
-            knee, hip = two_bone_ik(hip_pos, g_pos[:, middle], ankle, goal, right)
-            knee = np.where(active[:, None], knee, quat.identity())
-            hip = np.where(active[:, None], hip, quat.identity())
-            apply_two_bone(g_rot, upper, middle, knee, hip)
-            changed = True
-        return changed
+        toe = self._foot_ends(g_rot, g_pos)[:, sides]  # (N, S, 3)
+        lock_pos = self.lock_pos[:, sides]
+        previous = self.lock_weight[:, sides]
+        start = on & ~self.locked[:, sides]
+        # A new lock starts where the toe is shown (still blending out of an old lock: there).
+        shown = toe + (lock_pos - toe) * previous[..., None]
+        lock_pos[..., :2] = np.where(start[..., None], shown[..., :2], lock_pos[..., :2])
+        lock_pos[..., 2] = np.where(start, np.maximum(toe[..., 2], s.floor), lock_pos[..., 2])
+        self.locked[:, sides] = on
+        grow = on
+        # The lock slides after the network's toe once it is lock_max_offset_m away on the floor.
+        offset = lock_pos[..., :2] - toe[..., :2]
+        far = np.sqrt(np.sum(offset * offset, axis=-1))
+        pull = np.where(grow & (far > s.lock_max_offset_m), 1.0 - s.lock_max_offset_m / np.maximum(far, 1e-9), 0.0)
+        lock_pos[..., :2] -= offset * pull[..., None]
+        unlocked = np.where(grow, 0.0, self.unlocked_s[:, sides] + DT)
+        self.unlocked_s[:, sides] = unlocked
+        # Released: the weight follows the toe's lift (none of the slide back happens on the floor),
+        # drops at most at the blend-out rate, and is gone after lock_hold_s.
+        lifted = 1.0 - _smoothstep((toe[..., 2] - lock_pos[..., 2]) / s.lock_lift_m)
+        release = np.minimum(previous, np.maximum(previous - DT / s.lock_blend_out_s, lifted))
+        release = np.minimum(release, np.clip(1.0 - unlocked / s.lock_hold_s, 0.0, 1.0))
+        # A lock starts where the toe is shown, so it holds at once (no blend in, no jump).
+        w = np.where(grow, 1.0, release)
+        self.lock_weight[:, sides] = w
+        target = toe + (lock_pos - toe) * w[..., None]
+        # Letting go, the toe lifts as the network lifts it while it slides back under the leg.
+        target[..., 2] = np.maximum(np.where(grow, target[..., 2], np.maximum(target[..., 2], toe[..., 2])), s.floor)
+        # Pivoting on the other foot in a spin: this one swings round, lifted off the floor.
+        swing = (self.pivot_side[:, None] >= 0) & (self.pivot_side[:, None] != sides[None])
+        lift = np.where(swing, (s.spin_swing_lift_m * self.spin_weight * self._pivot_weight)[:, None], 0.0)
+        target[..., 2] += lift
+        active = ((w > 0) | (lift > 0)) & np.any(np.abs(target - toe) > 1e-6, axis=-1)
+        if not active.any():
+            self.lock_pos[:, sides] = lock_pos
+            return False
+        ankle, hip_pos = g_pos[:, end], g_pos[:, upper]
+        goal = target - (toe - ankle)
+        d = goal - hip_pos
+        reach = np.sqrt(np.sum(d * d, axis=-1))
+        limit = s.max_leg_extension * self._leg_lengths  # (S,)
+        over = (reach > limit) & active.any(axis=0)  # (a leg at rest is left alone)
+        if over.any():  # slide the lock horizontally towards the hip, just enough
+            flat = np.sqrt(np.sum(d[..., :2] * d[..., :2], axis=-1))
+            allowed = np.sqrt(np.maximum(limit ** 2 - d[..., 2] ** 2, 0.0))
+            fixed = goal.copy()
+            fixed[..., :2] = hip_pos[..., :2] + d[..., :2] * (allowed / np.maximum(flat, 1e-9))[..., None]
+            shift = np.where(over[..., None], fixed - goal, 0.0)
+            goal = goal + shift
+            held = w > 0  # (a foot only lifted for a spin's swing has no lock to move)
+            lock_pos += np.where(held[..., None], shift / np.maximum(w, 1e-3)[..., None], 0.0)
+        self.lock_pos[:, sides] = lock_pos
+        knee, hip = two_bone_ik(hip_pos, g_pos[:, middle], ankle, goal, right[:, None])
+        knee = np.where(active[..., None], knee, quat.identity())
+        hip = np.where(active[..., None], hip, quat.identity())
+        apply_two_bone(g_rot, upper, middle, knee, hip)
+        return True
 
     def _foot_ends(self, g_rot, g_pos) -> np.ndarray:
         """(N, 2, 3) left and right foot ends: the toe joint's End Site (or the toe / foot joint)."""
@@ -1021,7 +1263,9 @@ class Controller:
         self.since_release = self.since_release + DT
         palms = self.palms()
         contact = self.contacts[:, 2:4] > s.contact_threshold
-        for i in range(n):
+        if self.shared_ball:
+            self._shared_ball(net, net_pos, net_vel, palms, contact, facing)
+        for i in range(0 if self.shared_ball else n):
             if not self.ball_free[i]:
                 height = self.ball_pos[i, 2] - s.floor
                 if self.shoot_time[i] > 0 and (self.shoot_time[i] >= s.shot_windup_s or
@@ -1053,6 +1297,62 @@ class Controller:
         self.ball_vel_hist[:, :PAST] = self.ball_vel_hist[:, 1:]
         self.ball_vel_hist[:, PAST] = self.ball_vel
 
+    def _shared_ball(self, net, net_pos, net_vel, palms, contact, facing):
+        """One ball for everyone (rows of the ball arrays all equal): the owner's network moves it as
+        a character's own ball (shots, drops, ball-floor snapping); a free ball flies and is caught by
+        the first character predicting hand contact near it; a stealing palm within the catch radius
+        takes it (the ball then goes from that palm to the stealer's network ball over `handover_s`)."""
+        s = self.settings
+        o = self.owner
+        pos, vel = self.ball_pos[0], self.ball_vel[0]
+        if o is not None:
+            height = pos[2] - s.floor
+            if self.shoot_time[o] > 0 and (self.shoot_time[o] >= s.shot_windup_s or
+                                           (height >= s.shot_release_height and vel[2] > 0)):
+                o = None
+                self.since_release[:] = 0.0
+                vel[:] = shot_velocity(pos, facing[self.owner], s.floor, s.gravity)
+                self.shoot_time[self.owner] = -1e9  # one shot per press
+                self._handover_left = 0.0
+            elif self._handover_left > 0:  # just stolen: from the stealer's palm to its network's ball
+                self._handover_left = max(self._handover_left - DT, 0.0)
+                held = palms[o, self.steal_side[o]] + self._handover_offset
+                k = _smoothstep(1.0 - self._handover_left / max(s.handover_s, 1e-6)) if net[o] else 0.0
+                new = held + ((net_pos[o] if net[o] else held) - held) * k
+                vel[:] = (new - pos) / DT
+                pos[:] = new
+            elif net[o]:
+                pos[:], vel[:] = net_pos[o], net_vel[o]
+                snap = _smoothstep(self.contacts[o, 4] / s.ball_contact_threshold)
+                pos[2] += (s.floor + s.ball_radius - pos[2]) * snap
+            else:  # the network let go of the ball: it drops with its last velocity
+                o = None
+                self.since_release[:] = 0.0
+        if o is None:
+            self._ballistic(0)
+            if self.since_release[0] >= s.catch_delay_s:
+                near = np.linalg.norm(palms - pos, axis=-1)  # (N, 2)
+                catching = net & np.any((near < s.catch_radius) & contact, axis=-1)
+                if catching.any():  # whoever is nearest of those predicting the catch
+                    o = int(np.argmin(np.where(catching, near.min(axis=-1), np.inf)))
+                    pos[:], vel[:] = net_pos[o], net_vel[o]
+        stealers = (self.steal_weight >= 0.5) & (np.arange(self.n) != (-1 if o is None else o))
+        if stealers.any():
+            hands = palms[np.arange(self.n), self.steal_side]
+            gap = np.where(stealers, np.linalg.norm(hands - pos, axis=-1), np.inf)
+            if gap.min() < s.catch_radius:
+                if o is not None:
+                    self.steal_block[o] = s.steal_cooldown_s
+                o = int(np.argmin(gap))
+                self._handover_left = s.handover_s
+                self._handover_offset = pos - hands[o]
+                self.shoot_time[o] = 0.0
+                self.since_release[:] = 1e9
+        self.owner = o
+        for a in (self.ball_pos, self.ball_vel):
+            a[1:] = a[0]
+        self.ball_free[:] = o is None
+
     def _ballistic(self, i):
         s = self.settings
         floor = s.floor + s.ball_radius
@@ -1073,23 +1373,36 @@ class Controller:
     def _push_out_of_torso(self):
         if self._neck is None or self.root_in_posture is None:
             return
-        s = self.settings
         a = self.g_pos[:, self.root_joint]
         b = self.g_pos[:, self._neck]
+        if not self.shared_ball:
+            self.ball_pos[:] = self._out_of_torso(self.ball_pos, a, b, self.root_yaw)
+            return
+        ball = self.ball_pos[:1].copy()  # the one ball, out of every torso in turn
+        for k in range(self.n):
+            ball = self._out_of_torso(ball, a[k:k + 1], b[k:k + 1], self.root_yaw[k:k + 1])
+        self.ball_pos[:] = ball
+
+    def _out_of_torso(self, ball, a, b, yaw):
+        """Balls (M, 3) moved out of the capsules from a to b (M, 3) (the hips to the neck)."""
+        s = self.settings
         ab = b - a
-        t = np.clip(np.sum((self.ball_pos - a) * ab, axis=-1) / np.maximum(np.sum(ab * ab, axis=-1), 1e-9), 0, 1)
+        t = np.clip(np.sum((ball - a) * ab, axis=-1) / np.maximum(np.sum(ab * ab, axis=-1), 1e-9), 0, 1)
         closest = a + t[:, None] * ab
-        d = self.ball_pos - closest
+        d = ball - closest
         dist = np.linalg.norm(d, axis=-1)
         need = s.torso_radius + s.ball_radius
         inside = dist < need
-        if inside.any():
-            # On the axis itself: out of the front of the body, square to the axis.
-            fwd = np.concatenate([_yaw_vec(self.root_yaw), np.zeros((self.n, 1))], axis=-1)
-            axis = _unit(ab)
-            fwd = _unit(fwd - np.sum(fwd * axis, axis=-1, keepdims=True) * axis)
-            direction = np.where((dist > 1e-6)[:, None], d / np.maximum(dist, 1e-9)[:, None], fwd)
-            self.ball_pos[inside] = closest[inside] + direction[inside] * need
+        if not inside.any():
+            return ball
+        # On the axis itself: out of the front of the body, square to the axis.
+        fwd = np.concatenate([_yaw_vec(yaw), np.zeros((len(yaw), 1))], axis=-1)
+        axis = _unit(ab)
+        fwd = _unit(fwd - np.sum(fwd * axis, axis=-1, keepdims=True) * axis)
+        direction = np.where((dist > 1e-6)[:, None], d / np.maximum(dist, 1e-9)[:, None], fwd)
+        out = np.array(ball)
+        out[inside] = closest[inside] + direction[inside] * need
+        return out
 
     # ---- results ----
     def foot_ends(self) -> np.ndarray:
@@ -1099,6 +1412,7 @@ class Controller:
     def results(self) -> list[StepResult]:
         facing = _yaw_vec(self.root_yaw)
         feet = self.foot_ends()
+        has_ball = self.has_ball
         out = []
         for i in range(self.n):
             out.append(StepResult(
@@ -1107,7 +1421,8 @@ class Controller:
                 contacts=self.contacts[i].copy(), phases=self.phase_future[i, 0].copy(),
                 actions=self.actions[i].copy(), root=self.root_pos[i].copy(), facing=facing[i].copy(),
                 trajectory=self.traj[i, KEY_SAMPLES, 0:2].copy(), velocity=self.traj[i, NOW, 4:6].copy(),
-                feet=feet[i], frame=self.frame))
+                feet=feet[i], frame=self.frame, has_ball=bool(has_ball[i]),
+                owner=self.owner if self.shared_ball else (i if has_ball[i] else None)))
         return out
 
 

@@ -85,10 +85,11 @@ def two_bone_ik(a, b, c, target, bend_axis, max_extension: float = 0.999):
     return knee, hip
 
 
-def apply_two_bone(g_rot: np.ndarray, upper: int, middle: int, knee: np.ndarray, hip: np.ndarray) -> None:
+def apply_two_bone(g_rot: np.ndarray, upper, middle, knee: np.ndarray, hip: np.ndarray) -> None:
     """Update the world rotations (..., J, 4) of a chain in place: upper <- hip * upper,
     middle <- hip * knee * middle (the end joint and what hangs below keep their world rotation
-    when the caller recomputes their locals)."""
+    when the caller recomputes their locals). upper / middle: joint indices, or arrays of them
+    (several chains at once, e.g. both legs) with knee / hip (..., chains, 4)."""
     g_rot[..., upper, :] = quat.multiply(hip, g_rot[..., upper, :])
     g_rot[..., middle, :] = quat.multiply(hip, quat.multiply(knee, g_rot[..., middle, :]))
 
