@@ -40,6 +40,7 @@ See docs/runtime.md for the conventions, the settings and the measured numbers.
 """
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 from pathlib import Path
@@ -54,7 +55,7 @@ from .errors import CourtsideError
 from .features import (BALL_CONTROL_RADIUS, BALL_KEYS, CONTROL_PER_KEY, FPS, FUTURE_KEYS, KEY_STEP, KEYS,
                        OPPONENT_RADIUS, PAST_KEYS, PHASE_KEYS, advance_phases)
 from .control_mapping import TURN_RATE_MAX
-from .ik import apply_two_bone, matrix as _matrix, two_bone_ik
+from .ik import apply_two_bone, matrix as _matrix, length as _norm, two_bone_ik
 from .labels import LABELS
 from .skeleton import Skeleton
 from .styles import Style, StyleNoise, get_style
@@ -67,7 +68,10 @@ BALL_SAMPLES = KEY_SAMPLES[:BALL_KEYS]  # the 7 ball / contact keys, -1 s .. now
 DT = 1.0 / FPS
 STAND, MOVE, DRIBBLE, HOLD, SHOOT = range(len(LABELS))
 ACTIONS = slice(12, 17)  # inside a 17-value control row
+_PLANAR = np.array([[0, 1], [2, 3], [4, 5], [6, 7], [9, 10]])  # its 2-d vectors (position, facing, velocity,
+# dribble pivot, momentum): what a change of root frame turns
 ROOT_ACTIONS = slice(11, 16)  # inside the 16-value root output
+_ROOT_PLANAR = np.array([[3, 4], [5, 6], [8, 9]])  # its 2-d vectors: velocity, dribble pivot, momentum
 HAND_OFFSET = 0.1  # palm centre along the hand bone (contacts.ContactSettings.hand_offset)
 FAR = 1.0e3  # where an unknown ball is put (its weight is 0 there)
 
@@ -430,13 +434,20 @@ def _to_world(facing, v):
     return out
 
 
+def _clip(x, low, high):
+    """np.clip(x, low, high) (its very definition: min(max(x, low), high)) without the wrapper's
+    argument handling, which costs more than the clip on these small arrays."""
+    return np.minimum(np.maximum(x, low), high)
+
+
 def _unit(v, eps=1e-9):
-    return v / np.maximum(np.linalg.norm(v, axis=-1, keepdims=True), eps)
+    return v / np.maximum(_norm(v, True), eps)
 
 
 def _cross(a, b):
     """np.cross for (..., 3) arrays without its axis bookkeeping (the hot path calls it often)."""
-    out = np.empty(np.broadcast_shapes(a.shape, b.shape))
+    # (np.broadcast_shapes costs more than the products here: only called when the shapes differ)
+    out = np.empty(a.shape if a.shape == b.shape else np.broadcast_shapes(a.shape, b.shape))
     out[..., 0] = a[..., 1] * b[..., 2] - a[..., 2] * b[..., 1]
     out[..., 1] = a[..., 2] * b[..., 0] - a[..., 0] * b[..., 2]
     out[..., 2] = a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0]
@@ -444,7 +455,10 @@ def _cross(a, b):
 
 
 def _yaw_vec(yaw):
-    return np.stack([np.cos(yaw), np.sin(yaw)], axis=-1)
+    out = np.empty(np.shape(yaw) + (2,))  # (np.stack costs more than the maths on these small arrays)
+    np.cos(yaw, out=out[..., 0])
+    np.sin(yaw, out=out[..., 1])
+    return out
 
 
 def _wrap(a):
@@ -456,9 +470,11 @@ def rotations_from_axes(forward: np.ndarray, up: np.ndarray) -> np.ndarray:
     world forward / up vectors (..., 3); up is kept, forward made orthogonal to it."""
     z = _unit(up)
     y = -forward
-    y = _unit(y - np.sum(y * z, axis=-1, keepdims=True) * z)
-    x = _cross(y, z)
-    return quat.from_matrix(np.stack([x, y, z], axis=-1))
+    y = _unit(y - np.add.reduce(y * z, axis=-1, keepdims=True) * z)  # (np.sum's reduction)
+    m = np.empty(z.shape + (3,))  # columns x, y, z
+    m[..., 1], m[..., 2] = y, z
+    m[..., 0] = _cross(y, z)
+    return quat.from_matrix(m)
 
 
 def shot_velocity(start: np.ndarray, facing: np.ndarray, floor: float = 0.0, gravity: float = GRAVITY,
@@ -523,6 +539,7 @@ class Controller:
             self.roles = detect_roles(self.skeleton)
         self.parents = self.skeleton.parents
         self._parent0 = np.where(self.parents < 0, 0, self.parents)
+        self._root_joints = np.flatnonzero(self.parents < 0)  # (the skeleton's roots, usually one)
         self._ancestors = np.zeros((len(names), len(names)))  # [j, k] = 1: k is j or above it
         for j in range(len(names)):
             k = j
@@ -535,7 +552,7 @@ class Controller:
         self._other_levels, posed, waiting = [], set(self.posture_index.tolist()), list(self.other_index)
         while waiting:
             level = [j for j in waiting if self.parents[j] < 0 or self.parents[j] in posed]
-            self._other_levels.append((np.array(level), self.parents[level]))
+            self._other_levels.append((np.array(level), self.parents[level], bool((self.parents[level] < 0).any())))
             posed.update(level)
             waiting = [j for j in waiting if j not in posed]
         self.root_joint = int(np.flatnonzero(self.parents < 0)[0])
@@ -565,10 +582,20 @@ class Controller:
             j = names.index(toe) if toe in names else None
             tail = None if j is None or np.isnan(self.skeleton.tails[j, 0]) else self.skeleton.tails[j]
             self._feet.append((j, tail))
+        # The same as index arrays, so both feet (both palms) take one matrix product (a missing
+        # tail is a zero offset: adding the 0 changes nothing).
+        self._foot_sides = np.array([k for k, (j, _) in enumerate(self._feet) if j is not None], dtype=int)
+        self._foot_joints = np.array([self._feet[k][0] for k in self._foot_sides], dtype=int)
+        self._foot_tails = np.array([np.zeros(3) if self._feet[k][1] is None else self._feet[k][1]
+                                     for k in self._foot_sides], dtype=float).reshape(-1, 3, 1)
+        self._palm_sides = np.array([k for k, h in enumerate(self._hands) if h is not None], dtype=int)
+        self._palm_joints = np.array([self._hands[k] for k in self._palm_sides], dtype=int)
+        self._palm_dirs = np.array([self._hand_dir[k] for k in self._palm_sides], dtype=float).reshape(-1, 3, 1)
         neck = self.roles.get("neck") or self.roles.get("head")
         self._neck = names.index(neck) if neck in names else None
         self.contact_count = len(self.layout.contact_bones)
         self._styles = self._make_styles(style, user_styles)
+        self._blend_weights = {}  # (control_strength, bias) -> the blend's weight curve (1, 30, 1)
         self.reset(positions, yaws, inputs)
 
     # ---- set-up ----
@@ -731,9 +758,8 @@ class Controller:
     def _control_to_world(self, control, facing, origin):
         """Control rows (N, K, 17) in the root frames `facing` at `origin` -> world rows."""
         out = np.array(control, dtype=float)
-        out[..., 0:2] = _to_world(facing, control[..., 0:2]) + origin[:, None, :2]
-        for sl in (slice(2, 4), slice(4, 6), slice(6, 8), slice(9, 11)):
-            out[..., sl] = _to_world(facing, control[..., sl])
+        out[..., _PLANAR] = _to_world(facing, control[..., _PLANAR])  # every 2-d vector at once
+        out[..., 0:2] += origin[:, None, :2]
         return out
 
     def _posture_to_world(self, posture, facing, origin):
@@ -752,19 +778,20 @@ class Controller:
         origin = self.root_pos
         rows = self.traj[:, KEY_SAMPLES]
         control = np.array(rows)
-        control[..., 0:2] = _to_local(facing, rows[..., 0:2] - origin[:, None, :2])
-        for sl in (slice(2, 4), slice(4, 6), slice(6, 8), slice(9, 11)):
-            control[..., sl] = _to_local(facing, rows[..., sl])
+        planar = rows[..., _PLANAR]  # (N, 13, 5, 2) every 2-d vector, turned at once
+        planar[..., 0, :] -= origin[:, None, :2]
+        control[..., _PLANAR] = _to_local(facing, planar)
         p = self.posture
-        posture = np.empty_like(p)
-        posture[:, :, 0] = _to_local(facing, p[:, :, 0] - origin[:, None])
-        posture[:, :, 1:] = _to_local(facing, p[:, :, 1:].reshape(n, -1, 3)).reshape(p[:, :, 1:].shape)
+        relative = np.array(p)  # positions relative to the root, then all four vectors turned at once
+        relative[:, :, 0] -= origin[:, None]
+        posture = _to_local(facing, relative.reshape(n, -1, 3)).reshape(p.shape)
         ball = self.ball_hist[:, BALL_SAMPLES]
         root_xy = self.traj[:, BALL_SAMPLES, 0:2]
-        dist = np.linalg.norm(ball[..., :2] - root_xy, axis=-1)
-        w = np.clip(1.0 - dist / BALL_CONTROL_RADIUS, 0.0, 1.0)[..., None]
-        ball_local = _to_local(facing, ball - origin[:, None])
-        ball_vel = _to_local(facing, self.ball_vel_hist[:, BALL_SAMPLES])
+        dist = _norm(ball[..., :2] - root_xy)
+        w = _clip(1.0 - dist / BALL_CONTROL_RADIUS, 0.0, 1.0)[..., None]
+        # positions and velocities turned at once
+        ball_local, ball_vel = np.split(_to_local(facing, np.concatenate(
+            [ball - origin[:, None], self.ball_vel_hist[:, BALL_SAMPLES]], axis=1)), 2, axis=1)
         ball_in = np.concatenate([w, w * ball_local, w * ball_vel], axis=-1)
         contacts = self.contact_hist[:, BALL_SAMPLES]
         bones = len(self.posture_index)
@@ -826,13 +853,13 @@ class Controller:
     def _blend_target(self, values: np.ndarray, heading_step=None):
         s, n = self.settings, self.n
         move = values[:, 0:2].copy()
-        norm = np.linalg.norm(move, axis=-1, keepdims=True)
+        norm = _norm(move, True)
         move = np.where(norm > 1.0, move / np.maximum(norm, 1e-9), move)
         magnitude = np.minimum(norm[:, 0], 1.0)
-        turn, sprint, spin = values[:, 2], values[:, 3].clip(0, 1), values[:, 4]
+        turn, sprint, spin = values[:, 2], _clip(values[:, 3], 0, 1), values[:, 4]
         interaction = values[:, 5:7]
         d_height, d_freq = values[:, 7], values[:, 8]
-        hold, shoot = values[:, 9].clip(0, 1), values[:, 10].clip(0, 1)
+        hold, shoot = _clip(values[:, 9], 0, 1), _clip(values[:, 10], 0, 1)
         # Heading and spin state.
         rate = turn * s.turn_rate
         step = rate * DT if heading_step is None else np.where(np.isnan(heading_step), rate * DT, heading_step)
@@ -847,8 +874,10 @@ class Controller:
         speed = magnitude * (s.walk_speed + sprint * (s.sprint_speed - s.walk_speed))
         m_dir = _unit(move)
         c, si = np.cos(heading), np.sin(heading)
-        velocity = np.stack([c * m_dir[:, None, 0] - si * m_dir[:, None, 1],
-                             si * m_dir[:, None, 0] + c * m_dir[:, None, 1]], axis=-1) * speed[:, None, None]
+        velocity = np.empty(heading.shape + (2,))
+        velocity[..., 0] = c * m_dir[:, None, 0] - si * m_dir[:, None, 1]
+        velocity[..., 1] = si * m_dir[:, None, 0] + c * m_dir[:, None, 1]
+        velocity *= speed[:, None, None]
         has_ball = self.has_ball.astype(float)
         self._spin_travel(velocity[:, 0])
         self._steal_control(values[:, 11])
@@ -862,8 +891,15 @@ class Controller:
         future = self.traj[:, NOW + 1:]
         strength = s.control_strength
 
-        def weight(bias):
-            return (strength * (1.0 - (1.0 - tau) ** bias))[None, :, None]
+        def weight(bias):  # the curves only depend on the settings: kept (read-only) per value
+            key = (strength, bias)
+            w = self._blend_weights.get(key)
+            if w is None:
+                if len(self._blend_weights) > 16:  # settings changed often: start afresh
+                    self._blend_weights.clear()
+                w = self._blend_weights[key] = (strength * (1.0 - (1.0 - tau) ** bias))[None, :, None]
+                w.flags.writeable = False
+            return w
 
         w_pos, w_dir, w_vel, w_act = (weight(b) for b in (s.position_bias, s.direction_bias, s.velocity_bias,
                                                              s.action_bias))
@@ -871,7 +907,7 @@ class Controller:
             ws = self.spin_weight[:, None, None]
             w_pos, w_dir, w_vel = (np.maximum(w, ws) for w in (w_pos, w_dir, w_vel))
         pred = self.traj[:, NOW:, 0:2]
-        deltas = np.diff(pred, axis=1)
+        deltas = pred[:, 1:] - pred[:, :-1]  # (np.diff, without its wrapper)
         blended = deltas + (velocity * DT - deltas) * w_pos
         future[..., 0:2] = self.traj[:, NOW, None, 0:2] + np.cumsum(blended, axis=1)
         pred_yaw = np.arctan2(future[..., 3], future[..., 2])
@@ -881,7 +917,7 @@ class Controller:
         future[..., ACTIONS] += (actions[:, None] - future[..., ACTIONS]) * w_act
         # Dribble interaction: where (interaction vector), how high, how fast.
         w_piv = weight(s.pivot_bias)[..., 0] * has_ball[:, None]
-        wants = np.linalg.norm(interaction, axis=-1) > 0.1
+        wants = _norm(interaction) > 0.1
         if wants.any():
             local = _unit(interaction)
             c2, s2 = facing[..., 0], facing[..., 1]
@@ -892,7 +928,7 @@ class Controller:
         for column, value, (low, high) in ((8, d_height, s.pivot_height), (11, d_freq, s.pivot_momentum)):
             set_ = np.abs(value - 0.5) > 0.01
             if set_.any():
-                goal = low + np.clip(value, 0, 1) * (high - low)
+                goal = low + _clip(value, 0, 1) * (high - low)
                 wv = w_piv * set_[:, None]
                 future[..., column] += (goal[:, None] - future[..., column]) * wv
         self._shoot_input = shoot
@@ -906,17 +942,23 @@ class Controller:
         spinning = np.abs(spin) > 0.05
         remaining = self.spin_goal - self.spin_offset
         finishing = ~spinning & (np.abs(remaining) > 1e-9)
+        rise, fall = DT / max(s.spin_ramp_s, 1e-6), DT / max(s.spin_blend_out_s, 1e-6)
+        if not (spinning.any() or finishing.any()):  # no spin (most frames): what the general case ends with
+            self.spin_offset, self.spin_goal, self.spin_speed = np.zeros(self.n), np.zeros(self.n), np.zeros(self.n)
+            self._spin_step = np.zeros(self.n)
+            self.spin_weight = _clip(self.spin_weight - fall, 0.0, 1.0)
+            return
         direction = np.sign(np.where(spinning, spin, remaining))
         accel = s.spin_rate / max(s.spin_ramp_s, 1e-6)
         # Finishing: the speed that stops at the goal under the ramp's deceleration (never below 10 %).
         stopping = np.maximum(np.sqrt(2.0 * accel * np.abs(remaining)), 0.1 * s.spin_rate)
         want = np.where(spinning, spin * s.spin_rate,
                         np.where(finishing, direction * np.minimum(s.spin_rate, stopping), 0.0))
-        self.spin_speed = self.spin_speed + np.clip(want - self.spin_speed, -accel * DT, accel * DT)
+        self.spin_speed = self.spin_speed + _clip(want - self.spin_speed, -accel * DT, accel * DT)
         step = self.spin_speed * DT
         # Released: never past the goal (the next whole revolution in the spin's direction).
-        step = np.where(finishing, np.where(direction > 0, np.clip(step, 0.0, remaining),
-                                            np.clip(step, remaining, 0.0)), step)
+        step = np.where(finishing, np.where(direction > 0, _clip(step, 0.0, remaining),
+                                            _clip(step, remaining, 0.0)), step)
         step = np.where(spinning | finishing, step, 0.0)
         self.spin_offset = self.spin_offset + step
         goal = np.where(direction > 0, np.ceil(self.spin_offset / (2 * np.pi) - 1e-9),
@@ -932,8 +974,7 @@ class Controller:
         if starting.any():  # the travel velocity at the start is held (the network's current one)
             self.spin_velocity[starting] = self.traj[starting, NOW, 4:6]
             self.pivot_side[starting] = -1
-        rise, fall = DT / max(s.spin_ramp_s, 1e-6), DT / max(s.spin_blend_out_s, 1e-6)
-        self.spin_weight = np.clip(self.spin_weight + np.where(active, rise, -fall), 0.0, 1.0)
+        self.spin_weight = _clip(self.spin_weight + np.where(active, rise, -fall), 0.0, 1.0)
 
     def _spin_travel(self, target_velocity):
         """The travel velocity a spin keeps in the world follows the stick's target slowly."""
@@ -962,10 +1003,10 @@ class Controller:
         self.pivot_side = np.where(turning, np.where(keep, self.pivot_side, choice), self.pivot_side)
         foot = self.lock_pos[np.arange(self.n), np.maximum(self.pivot_side, 0)]
         # A foot (far) away from the root is no pivot: the body would swing round it.
-        near = np.linalg.norm(foot[:, :2] - self.root_pos[:, :2], axis=-1) < s.spin_pivot_reach_m
+        near = _norm(foot[:, :2] - self.root_pos[:, :2]) < s.spin_pivot_reach_m
         self.pivot_side = np.where(near, self.pivot_side, -1)
         on_foot = self.pivot_side >= 0
-        speed = np.linalg.norm(self.spin_velocity, axis=-1)
+        speed = _norm(self.spin_velocity)
         self._pivot_weight = np.where(turning & on_foot, 1.0 - _smoothstep(speed / max(s.spin_pivot_speed, 1e-6)),
                                       0.0)
         pivot = self.root_pos + (foot - self.root_pos) * self._pivot_weight[:, None]
@@ -1028,7 +1069,7 @@ class Controller:
         for side, chain in enumerate(self._arms):
             if chain is not None:
                 shoulders[:, side] = self.g_pos[:, chain[0]]
-        flat = np.linalg.norm(shoulders[..., :2] - ball[:2], axis=-1)  # (N, 2)
+        flat = _norm(shoulders[..., :2] - ball[:2])  # (N, 2)
         nearer = np.argmin(flat, axis=1)
         reach = flat[np.arange(self.n), nearer] < s.steal_reach_m
         self.steal_block = np.maximum(self.steal_block - DT, 0.0)
@@ -1036,7 +1077,7 @@ class Controller:
         fresh = want & (self.steal_weight == 0)
         self.steal_side = np.where(fresh, nearer, self.steal_side)
         rise, fall = DT / max(s.steal_blend_in_s, 1e-6), DT / max(s.steal_blend_out_s, 1e-6)
-        self.steal_weight = np.clip(self.steal_weight + np.where(want, rise, -fall), 0.0, 1.0)
+        self.steal_weight = _clip(self.steal_weight + np.where(want, rise, -fall), 0.0, 1.0)
 
     def _arm_ik_step(self, g_rot, g_pos) -> bool:
         """The steal: the stealing hand's palm is guided to the ball's surface (the ball where it will
@@ -1068,8 +1109,8 @@ class Controller:
         """Advance the state by one frame with the raw (de-normalised) outputs y (N, out)."""
         L, s, n = self.layout, self.settings, self.n
         root = y[:, L.output("root")]
-        stand = np.clip(root[:, ROOT_ACTIONS][:, STAND], 0.0, 1.0)
-        fade = 1.0 - np.clip((stand - s.stand_fade_from) / max(1.0 - s.stand_fade_from, 1e-6), 0.0, 1.0)
+        stand = _clip(root[:, ROOT_ACTIONS][:, STAND], 0.0, 1.0)
+        fade = 1.0 - _clip((stand - s.stand_fade_from) / max(1.0 - s.stand_fade_from, 1e-6), 0.0, 1.0)
         old_facing = _yaw_vec(self.root_yaw)
         delta = np.zeros((n, 3))
         delta[:, :2] = root[:, 0:2] * fade[:, None]
@@ -1087,12 +1128,11 @@ class Controller:
         current = np.zeros((n, CONTROL_PER_KEY))
         current[:, 0:2] = self.root_pos[:, :2]
         current[:, 2:4] = facing
-        current[:, 4:6] = _to_world(facing, root[:, 3:5])
+        # velocity, pivot and momentum: root[:, 3:5], 5:7 and 8:10 into current 4:6, 6:8 and 9:11, at once
+        current[:, _PLANAR[2:]] = _to_world(facing, root[:, _ROOT_PLANAR])
         if spin:
             current[:, 4:6] += (self.spin_velocity - current[:, 4:6]) * ws[:, None]
-        current[:, 6:8] = _to_world(facing, root[:, 5:7])
         current[:, 8] = root[:, 7]
-        current[:, 9:11] = _to_world(facing, root[:, 8:10])
         current[:, 11] = root[:, 10]
         current[:, ACTIONS] = root[:, ROOT_ACTIONS]
         self.actions = root[:, ROOT_ACTIONS].copy()
@@ -1106,12 +1146,12 @@ class Controller:
         # (The step towards the extrapolation is limited, so a wild velocity cannot pull a bone away.)
         extrapolated = self.posture[:, :, 0] + posture[:, :, 3] / FPS
         pull = extrapolated - posture[:, :, 0]
-        size = np.linalg.norm(pull, axis=-1, keepdims=True)
+        size = _norm(pull, True)
         pull *= np.minimum(1.0, s.posture_blend_limit / np.maximum(size, 1e-12))
         posture[:, :, 0] += (1.0 - s.posture_blend) * pull
         self.posture = posture
         # Contacts and phases.
-        contacts = np.clip(y[:, L.output("contacts")], 0.0, 1.0)
+        contacts = _clip(y[:, L.output("contacts")], 0.0, 1.0)
         self.contacts = contacts
         self.contact_hist[:, :PAST] = self.contact_hist[:, 1:]
         self.contact_hist[:, PAST] = contacts
@@ -1128,10 +1168,11 @@ class Controller:
         s, n = self.settings, self.n
         g_rot = np.empty_like(self.local_rot)
         g_rot[:, self.posture_index] = rotations_from_axes(self.posture[:, :, 1], self.posture[:, :, 2])
-        for joints, parents in self._other_levels:  # bones the network does not predict keep their local rotation
+        # Bones the network does not predict keep their local rotation.
+        for joints, parents, has_root in self._other_levels:
             local = self.local_rot[:, joints]
-            g_rot[:, joints] = np.where((parents < 0)[None, :, None], local,
-                                        quat.multiply(g_rot[:, np.maximum(parents, 0)], local))
+            child = quat.multiply(g_rot[:, np.maximum(parents, 0)], local)
+            g_rot[:, joints] = np.where((parents < 0)[None, :, None], local, child) if has_root else child
         root = np.empty((n, 3))
         if self.root_in_posture is not None:
             root[:] = self.posture[:, self.root_in_posture, 0]
@@ -1151,14 +1192,13 @@ class Controller:
         every joint's offset turned by its parent, summed along the path from the root)."""
         m = _matrix(g_rot[:, self._parent0])  # (N, J, 3, 3)
         step = np.einsum("njab,jb->nja", m, self.skeleton.offsets)
-        roots = self.parents < 0
-        step[:, roots] = 0.0
+        step[:, self._root_joints] = 0.0
         step[:, self.root_joint] = root
         return np.einsum("jk,nkd->njd", self._ancestors, step)
 
     def _locals(self, g_rot):
         local = quat.multiply(quat.conjugate(g_rot[:, self._parent0]), g_rot)
-        local[:, self.parents < 0] = g_rot[:, self.parents < 0]
+        local[:, self._root_joints] = g_rot[:, self._root_joints]
         return quat.normalize(local)
 
     def _ik_step(self, g_rot, g_pos) -> bool:
@@ -1174,29 +1214,33 @@ class Controller:
             return False
         upper, middle, end = self._leg_chains.T  # (S,) joint indices per side
         on = self.contacts[:, sides] > s.contact_threshold  # (N, S)
-        right = np.stack([np.sin(self.root_yaw), -np.cos(self.root_yaw), np.zeros(self.n)], axis=-1)
+        right = np.zeros((self.n, 3))
+        np.sin(self.root_yaw, out=right[:, 0])
+        right[:, 1] = -np.cos(self.root_yaw)
         toe = self._foot_ends(g_rot, g_pos)[:, sides]  # (N, S, 3)
         lock_pos = self.lock_pos[:, sides]
         previous = self.lock_weight[:, sides]
         start = on & ~self.locked[:, sides]
-        # A new lock starts where the toe is shown (still blending out of an old lock: there).
-        shown = toe + (lock_pos - toe) * previous[..., None]
-        lock_pos[..., :2] = np.where(start[..., None], shown[..., :2], lock_pos[..., :2])
-        lock_pos[..., 2] = np.where(start, np.maximum(toe[..., 2], s.floor), lock_pos[..., 2])
+        if start.any():  # a new lock starts where the toe is shown (still blending out of an old lock: there)
+            shown = toe + (lock_pos - toe) * previous[..., None]
+            lock_pos[..., :2] = np.where(start[..., None], shown[..., :2], lock_pos[..., :2])
+            lock_pos[..., 2] = np.where(start, np.maximum(toe[..., 2], s.floor), lock_pos[..., 2])
         self.locked[:, sides] = on
         grow = on
         # The lock slides after the network's toe once it is lock_max_offset_m away on the floor.
         offset = lock_pos[..., :2] - toe[..., :2]
-        far = np.sqrt(np.sum(offset * offset, axis=-1))
-        pull = np.where(grow & (far > s.lock_max_offset_m), 1.0 - s.lock_max_offset_m / np.maximum(far, 1e-9), 0.0)
-        lock_pos[..., :2] -= offset * pull[..., None]
+        far = np.sqrt(np.add.reduce(offset * offset, axis=-1))
+        sliding = grow & (far > s.lock_max_offset_m)
+        if sliding.any():  # (no slide: nothing to subtract)
+            pull = np.where(sliding, 1.0 - s.lock_max_offset_m / np.maximum(far, 1e-9), 0.0)
+            lock_pos[..., :2] -= offset * pull[..., None]
         unlocked = np.where(grow, 0.0, self.unlocked_s[:, sides] + DT)
         self.unlocked_s[:, sides] = unlocked
         # Released: the weight follows the toe's lift (none of the slide back happens on the floor),
         # drops at most at the blend-out rate, and is gone after lock_hold_s.
         lifted = 1.0 - _smoothstep((toe[..., 2] - lock_pos[..., 2]) / s.lock_lift_m)
         release = np.minimum(previous, np.maximum(previous - DT / s.lock_blend_out_s, lifted))
-        release = np.minimum(release, np.clip(1.0 - unlocked / s.lock_hold_s, 0.0, 1.0))
+        release = np.minimum(release, _clip(1.0 - unlocked / s.lock_hold_s, 0.0, 1.0))
         # A lock starts where the toe is shown, so it holds at once (no blend in, no jump).
         w = np.where(grow, 1.0, release)
         self.lock_weight[:, sides] = w
@@ -1205,16 +1249,19 @@ class Controller:
         target[..., 2] = np.maximum(np.where(grow, target[..., 2], np.maximum(target[..., 2], toe[..., 2])), s.floor)
         # Pivoting on the other foot in a spin: this one swings round, lifted off the floor.
         swing = (self.pivot_side[:, None] >= 0) & (self.pivot_side[:, None] != sides[None])
-        lift = np.where(swing, (s.spin_swing_lift_m * self.spin_weight * self._pivot_weight)[:, None], 0.0)
-        target[..., 2] += lift
-        active = ((w > 0) | (lift > 0)) & np.any(np.abs(target - toe) > 1e-6, axis=-1)
+        moving = w > 0
+        if swing.any():  # (no swing: no lift to add)
+            lift = np.where(swing, (s.spin_swing_lift_m * self.spin_weight * self._pivot_weight)[:, None], 0.0)
+            target[..., 2] += lift
+            moving |= lift > 0
+        active = moving & np.any(np.abs(target - toe) > 1e-6, axis=-1)
         if not active.any():
             self.lock_pos[:, sides] = lock_pos
             return False
         ankle, hip_pos = g_pos[:, end], g_pos[:, upper]
         goal = target - (toe - ankle)
         d = goal - hip_pos
-        reach = np.sqrt(np.sum(d * d, axis=-1))
+        reach = np.sqrt(np.add.reduce(d * d, axis=-1))
         limit = s.max_leg_extension * self._leg_lengths  # (S,)
         over = (reach > limit) & active.any(axis=0)  # (a leg at rest is left alone)
         if over.any():  # slide the lock horizontally towards the hip, just enough
@@ -1228,26 +1275,29 @@ class Controller:
             lock_pos += np.where(held[..., None], shift / np.maximum(w, 1e-3)[..., None], 0.0)
         self.lock_pos[:, sides] = lock_pos
         knee, hip = two_bone_ik(hip_pos, g_pos[:, middle], ankle, goal, right[:, None])
-        knee = np.where(active[..., None], knee, quat.identity())
-        hip = np.where(active[..., None], hip, quat.identity())
+        if not active.all():  # a leg at rest keeps its pose
+            knee = np.where(active[..., None], knee, quat.identity())
+            hip = np.where(active[..., None], hip, quat.identity())
         apply_two_bone(g_rot, upper, middle, knee, hip)
         return True
 
     def _foot_ends(self, g_rot, g_pos) -> np.ndarray:
         """(N, 2, 3) left and right foot ends: the toe joint's End Site (or the toe / foot joint)."""
         out = np.zeros((self.n, 2, 3))
-        for k, (joint, tail) in enumerate(self._feet):
-            if joint is not None:
-                out[:, k] = g_pos[:, joint] + (0.0 if tail is None else _matrix(g_rot[:, joint]) @ tail)
+        j = self._foot_joints
+        if len(j):
+            out[:, self._foot_sides] = g_pos[:, j] + (_matrix(g_rot[:, j]) @ self._foot_tails)[..., 0]
         return out
 
     # ---- ball ----
     def palms(self) -> np.ndarray:
         """(N, 2, 3) palm centres (left, right), as the contact detector measures them."""
         out = np.zeros((self.n, 2, 3))
-        for k, (hand, direction) in enumerate(zip(self._hands, self._hand_dir)):
-            if hand is not None:
-                out[:, k] = self.g_pos[:, hand] + HAND_OFFSET * _matrix(self.g_rot[:, hand]) @ direction
+        j = self._palm_joints
+        if len(j):
+            # (HAND_OFFSET * matrix) @ direction, as before: the same rounding
+            offset = (HAND_OFFSET * _matrix(self.g_rot[:, j]) @ self._palm_dirs)[..., 0]
+            out[:, self._palm_sides] = self.g_pos[:, j] + offset
         return out
 
     def _ball(self, ball_out, facing, values):
@@ -1256,12 +1306,12 @@ class Controller:
         w = ball_out[:, 0]
         net = w > s.ball_weight_min
         safe = np.where(net, w, 1.0)[:, None]
-        net_pos = _to_world(facing, ball_out[:, 1:4] / safe) + self.root_pos
-        net_vel = _to_world(facing, ball_out[:, 4:7] / safe)
+        turned = _to_world(facing, (ball_out[:, 1:7] / safe).reshape(n, 2, 3))  # position and velocity at once
+        net_pos, net_vel = turned[:, 0] + self.root_pos, turned[:, 1]
         shoot = np.zeros(n) if values is None else np.asarray(values)[:, 10]
         self.shoot_time = np.where(shoot > 0.5, self.shoot_time + DT, 0.0)
         self.since_release = self.since_release + DT
-        palms = self.palms()
+        palms = self.palms() if self.shared_ball else None  # alone: only a catch needs them
         contact = self.contacts[:, 2:4] > s.contact_threshold
         if self.shared_ball:
             self._shared_ball(net, net_pos, net_vel, palms, contact, facing)
@@ -1286,7 +1336,9 @@ class Controller:
             # Free ball: ballistic flight with floor bounces.
             self._ballistic(i)
             if self.since_release[i] >= s.catch_delay_s and net[i]:
-                near = np.linalg.norm(palms[i] - self.ball_pos[i], axis=-1) < s.catch_radius
+                if palms is None:
+                    palms = self.palms()
+                near = _norm(palms[i] - self.ball_pos[i]) < s.catch_radius
                 if np.any(near & contact[i]):
                     self.ball_free[i] = False
                     self.ball_pos[i], self.ball_vel[i] = net_pos[i], net_vel[i]
@@ -1331,7 +1383,7 @@ class Controller:
         if o is None:
             self._ballistic(0)
             if self.since_release[0] >= s.catch_delay_s:
-                near = np.linalg.norm(palms - pos, axis=-1)  # (N, 2)
+                near = _norm(palms - pos)  # (N, 2)
                 catching = net & np.any((near < s.catch_radius) & contact, axis=-1)
                 if catching.any():  # whoever is nearest of those predicting the catch
                     o = int(np.argmin(np.where(catching, near.min(axis=-1), np.inf)))
@@ -1339,7 +1391,7 @@ class Controller:
         stealers = (self.steal_weight >= 0.5) & (np.arange(self.n) != (-1 if o is None else o))
         if stealers.any():
             hands = palms[np.arange(self.n), self.steal_side]
-            gap = np.where(stealers, np.linalg.norm(hands - pos, axis=-1), np.inf)
+            gap = np.where(stealers, _norm(hands - pos), np.inf)
             if gap.min() < s.catch_radius:
                 if o is not None:
                     self.steal_block[o] = s.steal_cooldown_s
@@ -1387,10 +1439,10 @@ class Controller:
         """Balls (M, 3) moved out of the capsules from a to b (M, 3) (the hips to the neck)."""
         s = self.settings
         ab = b - a
-        t = np.clip(np.sum((ball - a) * ab, axis=-1) / np.maximum(np.sum(ab * ab, axis=-1), 1e-9), 0, 1)
+        t = _clip(np.add.reduce((ball - a) * ab, axis=-1) / np.maximum(np.add.reduce(ab * ab, axis=-1), 1e-9), 0, 1)
         closest = a + t[:, None] * ab
         d = ball - closest
-        dist = np.linalg.norm(d, axis=-1)
+        dist = _norm(d)
         need = s.torso_radius + s.ball_radius
         inside = dist < need
         if not inside.any():
@@ -1427,19 +1479,29 @@ class Controller:
 
 
 def _smoothstep(x):
-    x = np.clip(x, 0.0, 1.0)
+    x = _clip(x, 0.0, 1.0)
     return x * x * (3 - 2 * x)
 
 
 def _interpolate_keys(keys: np.ndarray, step: int) -> np.ndarray:
     """(N, K, ...) values at every `step`-th sample -> (N, (K - 1) * step + 1, ...) linearly between."""
-    n, k = keys.shape[:2]
-    t = np.arange((k - 1) * step + 1) / step
-    lo = np.minimum(np.floor(t).astype(int), k - 2) if k > 1 else np.zeros(len(t), dtype=int)
-    frac = (t - lo).reshape((1, -1) + (1,) * (keys.ndim - 2))
+    k = keys.shape[1]
     if k == 1:
-        return np.repeat(keys, len(t), axis=1)
-    return keys[:, lo] + (keys[:, lo + 1] - keys[:, lo]) * frac
+        return np.repeat(keys, 1, axis=1)  # one key: one sample
+    lo, hi, frac = _key_weights(k, step, keys.ndim)
+    return keys[:, lo] + (keys[:, hi] - keys[:, lo]) * frac
+
+
+@functools.lru_cache(maxsize=32)
+def _key_weights(k: int, step: int, ndim: int):
+    """`_interpolate_keys`' sample indices and fractions (they only depend on the sizes), read-only."""
+    t = np.arange((k - 1) * step + 1) / step
+    lo = np.minimum(np.floor(t).astype(int), k - 2)
+    frac = (t - lo).reshape((1, -1) + (1,) * (ndim - 2))
+    out = (lo, lo + 1, frac)
+    for a in out:
+        a.flags.writeable = False
+    return out
 
 
 # -- measurements -----------------------------------------------------------------------------------------

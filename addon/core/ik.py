@@ -14,38 +14,54 @@ from . import quat
 
 
 def _unit(v: np.ndarray, eps: float = 1e-12) -> np.ndarray:
-    return v / np.maximum(np.linalg.norm(v, axis=-1, keepdims=True), eps)
+    return v / np.maximum(length(v, True), eps)
 
 
 def cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """np.cross for (..., 3) arrays, without its axis bookkeeping (several times faster on small arrays)."""
-    out = np.empty(np.broadcast_shapes(a.shape, b.shape))
+    # (np.broadcast_shapes costs more than the products here: only called when the shapes differ)
+    out = np.empty(a.shape if a.shape == b.shape else np.broadcast_shapes(a.shape, b.shape))
     out[..., 0] = a[..., 1] * b[..., 2] - a[..., 2] * b[..., 1]
     out[..., 1] = a[..., 2] * b[..., 0] - a[..., 0] * b[..., 2]
     out[..., 2] = a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0]
     return out
 
 
+# matrix(): the nine entries as (a +- b) of products of q's components, gathered from q's outer
+# product in one pass: m_ij = offset_ij + scale_ij * (P[s_ij] + sign_ij * P[t_ij]), the same
+# floating-point operations as 1 - 2 * (y*y + z*z), 2 * (x*y - w*z), ... (bit for bit), in ~8 numpy
+# calls instead of ~45 (it runs ~10 times a frame on small arrays).
+_M_PRODUCTS = np.array([[10, 6, 7, 6, 5, 11, 7, 11, 5],  # P[4 i + j] = q_i q_j, q = (w, x, y, z)
+                        [15, 3, 2, 3, 15, 1, 2, 1, 10]])
+_M_SIGN = np.array([1.0, -1.0, 1.0, 1.0, 1.0, -1.0, -1.0, 1.0, 1.0])
+_M_SCALE = 2.0 * np.array([-1.0, 1.0, 1.0, 1.0, -1.0, 1.0, 1.0, 1.0, -1.0])
+_M_OFFSET = np.eye(3).ravel()
+
+
 def matrix(q: np.ndarray) -> np.ndarray:
-    """quat.to_matrix written out into one array (the hot paths call it often on small arrays)."""
-    w, x, y, z = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
-    m = np.empty(q.shape[:-1] + (3, 3))
-    m[..., 0, 0] = 1 - 2 * (y * y + z * z)
-    m[..., 0, 1] = 2 * (x * y - w * z)
-    m[..., 0, 2] = 2 * (x * z + w * y)
-    m[..., 1, 0] = 2 * (x * y + w * z)
-    m[..., 1, 1] = 1 - 2 * (x * x + z * z)
-    m[..., 1, 2] = 2 * (y * z - w * x)
-    m[..., 2, 0] = 2 * (x * z - w * y)
-    m[..., 2, 1] = 2 * (y * z + w * x)
-    m[..., 2, 2] = 1 - 2 * (x * x + y * y)
-    return m
+    """quat.to_matrix, bit for bit, in few numpy calls (the hot paths call it often on small arrays)."""
+    q = np.asarray(q)
+    if q.dtype != np.float64:  # other precisions: computed in theirs, as written out
+        return quat.to_matrix(q).astype(float)
+    lead = q.shape[:-1]
+    p = (q[..., :, None] * q[..., None, :]).reshape(lead + (16,))
+    g = p[..., _M_PRODUCTS]  # (..., 2, 9)
+    r = g[..., 0, :] + _M_SIGN * g[..., 1, :]  # (fancy indexing leaves this in a transposed layout)
+    m = np.empty(lead + (9,))  # C order: einsum / matmul of a matrix sum in an order set by its strides
+    np.multiply(_M_SCALE, r, out=m)
+    m += _M_OFFSET
+    return m.reshape(lead + (3, 3))
+
+
+def length(v: np.ndarray, keepdims: bool = False) -> np.ndarray:
+    """np.linalg.norm(v, axis=-1) for real arrays (the same reduction, bit for bit), without its checks."""
+    return np.sqrt(np.add.reduce(v * v, axis=-1, keepdims=keepdims))
 
 
 def rotation_between(u: np.ndarray, v: np.ndarray) -> np.ndarray:
     """Shortest-arc unit quaternions turning directions u onto v, (..., 4)."""
     u, v = _unit(u), _unit(v)
-    dot = np.sum(u * v, axis=-1, keepdims=True)
+    dot = np.add.reduce(u * v, axis=-1, keepdims=True)  # np.sum's reduction, without its wrapper
     axis = cross(u, v)
     q = np.concatenate([1.0 + dot, axis], axis=-1)
     # Opposite vectors: any axis perpendicular to u, half a turn.
@@ -67,18 +83,22 @@ def two_bone_ik(a, b, c, target, bend_axis, max_extension: float = 0.999):
     `max_extension` of its length, never more.
     """
     a, b, c, target = (np.asarray(x, dtype=float) for x in (a, b, c, target))
-    l_ab = np.linalg.norm(b - a, axis=-1)
-    l_bc = np.linalg.norm(c - b, axis=-1)
-    reach = np.clip(np.linalg.norm(target - a, axis=-1), 1e-6, max_extension * (l_ab + l_bc))
+    l_ab = length(b - a)
+    l_bc = length(c - b)
+    # (np.minimum(np.maximum(..)) is np.clip without its wrapper's overhead, the same values)
+    reach = np.minimum(np.maximum(length(target - a), 1e-6), max_extension * (l_ab + l_bc))
     reach = np.maximum(reach, np.abs(l_ab - l_bc) + 1e-6)
     ba, bc = _unit(a - b), _unit(c - b)
-    angle_now = np.arccos(np.clip(np.sum(ba * bc, axis=-1), -1.0, 1.0))
+    angle_now = np.arccos(np.minimum(np.maximum(np.add.reduce(ba * bc, axis=-1), -1.0), 1.0))
     cos_want = (l_ab ** 2 + l_bc ** 2 - reach ** 2) / np.maximum(2 * l_ab * l_bc, 1e-12)
-    angle_want = np.arccos(np.clip(cos_want, -1.0, 1.0))
+    angle_want = np.arccos(np.minimum(np.maximum(cos_want, -1.0), 1.0))
     axis = cross(ba, bc)
-    norm = np.linalg.norm(axis, axis=-1, keepdims=True)
-    # Straight chain: bend about the given axis (about the chain's own axis a positive angle opens it).
-    axis = np.where(norm > 1e-6, axis / np.maximum(norm, 1e-12), _unit(np.asarray(bend_axis, dtype=float)))
+    norm = length(axis, True)
+    bent = norm > 1e-6
+    if bent.all():  # the usual case: no straight chain
+        axis = axis / np.maximum(norm, 1e-12)
+    else:  # straight chain: bend about the given axis (about the chain's own axis a positive angle opens it)
+        axis = np.where(bent, axis / np.maximum(norm, 1e-12), _unit(np.asarray(bend_axis, dtype=float)))
     knee = quat.from_axis_angle(axis, angle_want - angle_now)
     c_bent = b + (matrix(knee) @ (c - b)[..., None])[..., 0]
     hip = rotation_between(c_bent - a, target - a)
@@ -94,4 +114,4 @@ def apply_two_bone(g_rot: np.ndarray, upper, middle, knee: np.ndarray, hip: np.n
     g_rot[..., middle, :] = quat.multiply(hip, quat.multiply(knee, g_rot[..., middle, :]))
 
 
-__all__ = ["two_bone_ik", "rotation_between", "apply_two_bone", "cross", "matrix"]
+__all__ = ["two_bone_ik", "rotation_between", "apply_two_bone", "cross", "matrix", "length"]

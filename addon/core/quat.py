@@ -18,7 +18,11 @@ def identity(shape=()) -> np.ndarray:
 
 
 def normalize(q: np.ndarray, eps: float = 1e-12) -> np.ndarray:
-    return q / np.maximum(np.linalg.norm(q, axis=-1, keepdims=True), eps)
+    q = np.asarray(q)
+    if q.dtype.kind != "f":
+        q = q.astype(float)
+    # np.linalg.norm(q, axis=-1, keepdims=True) is this reduction, with more overhead
+    return q / np.maximum(np.sqrt(np.add.reduce(q * q, axis=-1, keepdims=True)), eps)
 
 
 def conjugate(q: np.ndarray) -> np.ndarray:
@@ -28,8 +32,30 @@ def conjugate(q: np.ndarray) -> np.ndarray:
 inverse = conjugate  # for unit quaternions
 
 
+# multiply(): each component ((t0 + t1) + t2) + t3 of signed products a_i b_j, gathered from the
+# outer product in one pass: the same operations as the written-out Hamilton product (bit for bit:
+# negating is exact, x + (-y) == x - y), in ~8 numpy calls instead of ~40.
+_MUL_TERMS = np.array([[0, 5, 10, 15], [1, 4, 11, 14], [2, 7, 8, 13], [3, 6, 9, 12]])  # 4 i + j: a_i b_j
+_MUL_SIGNS = np.array([[1.0, -1.0, -1.0, -1.0], [1.0, 1.0, 1.0, -1.0], [1.0, -1.0, 1.0, 1.0],
+                       [1.0, 1.0, -1.0, 1.0]])
+
+
 def multiply(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Hamilton product a * b (apply b, then a)."""
+    a, b = np.asarray(a), np.asarray(b)
+    if a.dtype != np.float64 or b.dtype != np.float64:  # other precisions: computed in theirs, as written out
+        return _multiply_written_out(a, b)
+    lead = a.shape[:-1] if a.shape == b.shape else np.broadcast_shapes(a.shape[:-1], b.shape[:-1])
+    p = (a[..., :, None] * b[..., None, :]).reshape(lead + (16,))
+    t = p[..., _MUL_TERMS] * _MUL_SIGNS  # (..., 4 components, 4 terms)
+    out = np.empty(lead + (4,))  # C order whatever the gather's layout
+    np.add(t[..., 0], t[..., 1], out=out)
+    out += t[..., 2]
+    out += t[..., 3]
+    return out
+
+
+def _multiply_written_out(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     aw, ax, ay, az = a[..., 0], a[..., 1], a[..., 2], a[..., 3]
     bw, bx, by, bz = b[..., 0], b[..., 1], b[..., 2], b[..., 3]
     out = np.empty(np.broadcast_shapes(a.shape, b.shape))
@@ -51,7 +77,8 @@ def rotate(q: np.ndarray, v: np.ndarray) -> np.ndarray:
 def from_axis_angle(axis: np.ndarray, angle: np.ndarray) -> np.ndarray:
     axis = np.asarray(axis, dtype=float)
     angle = np.asarray(angle, dtype=float)[..., None]
-    axis = axis / np.maximum(np.linalg.norm(axis, axis=-1, keepdims=True), 1e-12)
+    # (np.linalg.norm(axis, axis=-1, keepdims=True): the same reduction, with less overhead)
+    axis = axis / np.maximum(np.sqrt(np.add.reduce(axis * axis, axis=-1, keepdims=True)), 1e-12)
     return np.concatenate([np.cos(angle / 2), axis * np.sin(angle / 2)], axis=-1)
 
 
@@ -85,23 +112,38 @@ def to_matrix(q: np.ndarray) -> np.ndarray:
     )
 
 
+# from_matrix(): the four candidate rows, each entry ((t0 + t1) + t2) + t3 of signed entries of m,
+# 1 or 0 (indices 10 and 11 below), gathered in one pass: the same sums as the formulas written out
+# (adding a 0 and negating are exact), in a handful of numpy calls instead of ~40.
+_FM_TERMS = np.array([
+    [[10, 0, 4, 8], [7, 5, 11, 11], [2, 6, 11, 11], [3, 1, 11, 11]],
+    [[7, 5, 11, 11], [10, 0, 4, 8], [1, 3, 11, 11], [2, 6, 11, 11]],
+    [[2, 6, 11, 11], [1, 3, 11, 11], [10, 0, 4, 8], [5, 7, 11, 11]],
+    [[3, 1, 11, 11], [2, 6, 11, 11], [5, 7, 11, 11], [10, 0, 4, 8]],
+])  # (4 candidates, 4 entries, 4 terms): indices into m.ravel() + [unused, 1, 0]
+_FM_SIGNS = np.array([
+    [[1, 1, 1, 1], [1, -1, 1, 1], [1, -1, 1, 1], [1, -1, 1, 1]],
+    [[1, -1, 1, 1], [1, 1, -1, -1], [1, 1, 1, 1], [1, 1, 1, 1]],
+    [[1, -1, 1, 1], [1, 1, 1, 1], [1, -1, 1, -1], [1, 1, 1, 1]],
+    [[1, -1, 1, 1], [1, 1, 1, 1], [1, 1, 1, 1], [1, -1, -1, 1]],
+], dtype=float)
+
+
 def from_matrix(m: np.ndarray) -> np.ndarray:
     """Unit quaternions (w >= 0) from rotation matrices (..., 3, 3), robust for every angle."""
     m = np.asarray(m, dtype=float)
-    m00, m11, m22 = m[..., 0, 0], m[..., 1, 1], m[..., 2, 2]
-    # Four candidate formulas; use the one with the largest (best conditioned) denominator.
-    cand = np.stack(
-        [
-            np.stack([1 + m00 + m11 + m22, m[..., 2, 1] - m[..., 1, 2], m[..., 0, 2] - m[..., 2, 0], m[..., 1, 0] - m[..., 0, 1]], -1),
-            np.stack([m[..., 2, 1] - m[..., 1, 2], 1 + m00 - m11 - m22, m[..., 0, 1] + m[..., 1, 0], m[..., 0, 2] + m[..., 2, 0]], -1),
-            np.stack([m[..., 0, 2] - m[..., 2, 0], m[..., 0, 1] + m[..., 1, 0], 1 - m00 + m11 - m22, m[..., 1, 2] + m[..., 2, 1]], -1),
-            np.stack([m[..., 1, 0] - m[..., 0, 1], m[..., 0, 2] + m[..., 2, 0], m[..., 1, 2] + m[..., 2, 1], 1 - m00 - m11 + m22], -1),
-        ],
-        axis=-2,
-    )
-    diag = np.stack([1 + m00 + m11 + m22, 1 + m00 - m11 - m22, 1 - m00 + m11 - m22, 1 - m00 - m11 + m22], -1)
-    best = np.argmax(diag, axis=-1)
-    q = np.take_along_axis(cand, best[..., None, None], axis=-2)[..., 0, :]
+    lead = m.shape[:-2]
+    ext = np.empty(lead + (12,))
+    ext[..., :9] = m.reshape(lead + (9,))
+    ext[..., 9:] = (0.0, 1.0, 0.0)
+    t = ext[..., _FM_TERMS] * _FM_SIGNS  # (..., 4, 4, 4)
+    # Four candidate formulas (rows); use the one with the largest (best conditioned) denominator,
+    # candidate k's own entry k: 1 +- m00 +- m11 +- m22.
+    cand = ((t[..., 0] + t[..., 1]) + t[..., 2]) + t[..., 3]  # (..., 4, 4)
+    diag = cand.reshape(lead + (16,))[..., ::5]
+    best = np.argmax(diag, axis=-1).ravel()
+    # (what np.take_along_axis picks, by a plain fancy index: a fraction of its overhead)
+    q = cand.reshape(-1, 4, 4)[np.arange(best.size), best].reshape(lead + (4,))
     q = normalize(q)
     return np.where(q[..., :1] < 0, -q, q)
 
