@@ -1,7 +1,8 @@
 """Fixtures shared by the Blender test modules that drive a CMU armature: import them by name
 (`from blender_fixtures import registered, library, bundle, armature`) and pytest uses them there.
 
-`registered` (autouse once imported) registers the add-on once per process; `library` is a tmp
+`registered` (autouse once imported) registers the add-on once per process; `empty_scene`
+(autouse once imported) starts every test from an empty factory scene; `library` is a tmp
 folder with a copy of 06_02 (never the read-only ../shared); `armature` starts from an empty scene
 and imports that clip with the add-on's own operator, the armature active.
 """
@@ -24,6 +25,12 @@ def registered():
     if not hasattr(bpy.types.Scene, "courtside"):
         addon.register()
     yield
+
+
+@pytest.fixture(autouse=True)
+def empty_scene():
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    yield bpy.context.scene
 
 
 @pytest.fixture(scope="module")

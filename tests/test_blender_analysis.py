@@ -31,23 +31,12 @@ from addon.core.labels import (Segment, clear_label, delete_segment, format_stat
 from addon.core.library import load_clip  # noqa: E402
 from addon.core.sidecar import read_sidecar  # noqa: E402
 
+from blender_fixtures import empty_scene, registered  # noqa: E402,F401
+
 pytestmark = pytest.mark.blender
 
 CLIPS = ("06_02.bvh", "06_14.bvh", "06_01.bvh")
 VALUE_TOLERANCE = 1e-5  # float32 keys of values below ~10
-
-
-@pytest.fixture(scope="module", autouse=True)
-def registered():
-    if not hasattr(bpy.types.Scene, "courtside"):
-        addon.register()
-    yield
-
-
-@pytest.fixture(autouse=True)
-def empty_scene():
-    bpy.ops.wm.read_factory_settings(use_empty=True)
-    yield bpy.context.scene
 
 
 @pytest.fixture

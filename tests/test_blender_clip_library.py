@@ -27,6 +27,8 @@ from addon.blender.import_job import ImportJob  # noqa: E402
 from addon.core.library import load_clip  # noqa: E402
 from courtside.commands import import_library  # noqa: E402
 
+from blender_fixtures import registered  # noqa: E402,F401
+
 pytestmark = pytest.mark.blender
 
 CMU_DIR = REPO_ROOT.parent / "shared" / "data" / "cmu"
@@ -39,13 +41,6 @@ def cmu(name: str) -> Path:
     path = CMU_DIR / name
     assert path.is_file(), f"test data missing: {path} (the CMU clips belong in ../shared/data/cmu)"
     return path
-
-
-@pytest.fixture(scope="module", autouse=True)
-def registered():
-    if not hasattr(bpy.types.Scene, "courtside"):
-        addon.register()
-    yield
 
 
 @pytest.fixture(autouse=True)

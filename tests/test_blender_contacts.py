@@ -20,29 +20,17 @@ if str(REPO_ROOT) not in sys.path:
 
 import bpy  # noqa: E402
 
-import addon  # noqa: E402
 from addon.blender import analysis_ops, contacts_ui, curves  # noqa: E402
 from addon.core.analysis import analyze_clip  # noqa: E402
 from addon.core.contacts import CONTACT_BONES, ContactSettings, intervals  # noqa: E402
 from addon.core.library import load_clip  # noqa: E402
 from addon.core.sidecar import read_sidecar, write_sidecar  # noqa: E402
 
+from blender_fixtures import empty_scene, registered  # noqa: E402,F401
+
 pytestmark = pytest.mark.blender
 
 CLIP = "06_14.bvh"
-
-
-@pytest.fixture(scope="module", autouse=True)
-def registered():
-    if not hasattr(bpy.types.Scene, "courtside"):
-        addon.register()
-    yield
-
-
-@pytest.fixture(autouse=True)
-def empty_scene():
-    bpy.ops.wm.read_factory_settings(use_empty=True)
-    yield bpy.context.scene
 
 
 @pytest.fixture

@@ -24,24 +24,18 @@ if str(REPO_ROOT) not in sys.path:
 
 import bpy  # noqa: E402
 
-import addon  # noqa: E402
 from addon.blender import launcher, network_ui, prefs, train_ops  # noqa: E402
 from addon.blender.training_session import (CANCELLED, FAILED, FINISHED, TrainingSession,  # noqa: E402
                                             checkpoint_info, error_line)
 from addon.core.bundle import METADATA_KEY, array_json, load_bundle, save_bundle  # noqa: E402
 from courtside import extension_build  # noqa: E402
 
+from blender_fixtures import registered  # noqa: E402,F401
+
 pytestmark = pytest.mark.blender
 
 CLIPS = ("06_02.bvh", "06_06.bvh")
 TINY = dict(epochs=1, control_epochs=1, experts=2, hidden=32, threads=1)
-
-
-@pytest.fixture(scope="module", autouse=True)
-def registered():
-    if not hasattr(bpy.types.Scene, "courtside"):
-        addon.register()
-    yield
 
 
 @pytest.fixture(autouse=True)

@@ -230,7 +230,7 @@ def _refresh_view(scene) -> None:
 
 # -- The operator -------------------------------------------------------------------------------------------
 
-class COURTSIDE_OT_analyze_clip(bpy.types.Operator):
+class COURTSIDE_OT_analyze_clip(clip_store.NeedsActiveClip, bpy.types.Operator):
     """Find contacts, reconstruct the ball, label actions and fit local phases for the active clip (or all)"""
 
     bl_idname = "courtside.analyze_clip"
@@ -244,10 +244,6 @@ class COURTSIDE_OT_analyze_clip(bpy.types.Operator):
         name="Use Ball Object", default=True, options={'SKIP_SAVE'},
         description="When you edited the clip's ball object, its animated location is the ball: contacts and "
                     "labels follow it")
-
-    @classmethod
-    def poll(cls, context):
-        return clip_store.active_entry(context) is not None
 
     def _entries(self, context) -> list:
         library = context.scene.courtside

@@ -28,6 +28,14 @@ def active_entry(context):
     return library.clips[library.active_clip_index]
 
 
+class NeedsActiveClip:
+    """Mixin of the panels and operators that work on the active library clip: their poll."""
+
+    @classmethod
+    def poll(cls, context):
+        return active_entry(context) is not None
+
+
 # -- Segments -------------------------------------------------------------------------------------
 
 def segments_of(entry) -> list[Segment]:

@@ -128,7 +128,7 @@ def _blender_range(o) -> str:
 _RANGE_HELP = "First Blender frame; 0: the preview range when it is on, else the current frame"
 
 
-class _OverrideEdit:
+class _OverrideEdit(clip_store.NeedsActiveClip):
     """Shared by the override operators: compute the new overrides, re-analyse the clip with them, store."""
 
     bl_options = {'REGISTER', 'UNDO'}
@@ -136,10 +136,6 @@ class _OverrideEdit:
     start: bpy.props.IntProperty(name="Start", default=0, min=0, description=_RANGE_HELP, options={'SKIP_SAVE'})
     end: bpy.props.IntProperty(name="End", default=0, min=0, description="Last Blender frame (with Start)",
                                options={'SKIP_SAVE'})
-
-    @classmethod
-    def poll(cls, context):
-        return clip_store.active_entry(context) is not None
 
     def apply(self, context, edit):
         """edit(entry, overrides, (start, end) clip frames) -> new overrides, or None when nothing changes."""
@@ -230,14 +226,10 @@ class COURTSIDE_UL_contact_overrides(bpy.types.UIList):
         row.label(text=_blender_range(item))
 
 
-class COURTSIDE_PT_contacts(SidebarPanel, bpy.types.Panel):
+class COURTSIDE_PT_contacts(clip_store.NeedsActiveClip, SidebarPanel, bpy.types.Panel):
     bl_idname = "COURTSIDE_PT_contacts"
     bl_label = "Contacts"
     bl_parent_id = labels_ui.COURTSIDE_PT_analysis.bl_idname
-
-    @classmethod
-    def poll(cls, context):
-        return clip_store.active_entry(context) is not None
 
     def draw(self, context):
         layout = self.layout

@@ -76,14 +76,10 @@ def clip_range(entry, blender_range: tuple[int, int]) -> tuple[int, int]:
     return max(start, 0), min(end, entry.frames - 1)
 
 
-class _LabelEdit:
+class _LabelEdit(clip_store.NeedsActiveClip):
     """Shared by the label operators: poll, and apply an edit of the active clip's segments."""
 
     bl_options = {'REGISTER', 'UNDO'}
-
-    @classmethod
-    def poll(cls, context):
-        return clip_store.active_entry(context) is not None
 
     def apply(self, context, edit):
         """edit(entry, segments) -> (new segments, new active index); stores, saves and reports."""
@@ -219,13 +215,9 @@ class COURTSIDE_UL_segments(bpy.types.UIList):
         row.label(text=f"{item.end + 1}")
 
 
-class COURTSIDE_PT_analysis(SidebarPanel, bpy.types.Panel):
+class COURTSIDE_PT_analysis(clip_store.NeedsActiveClip, SidebarPanel, bpy.types.Panel):
     bl_idname = "COURTSIDE_PT_analysis"
     bl_label = "Analysis"
-
-    @classmethod
-    def poll(cls, context):
-        return clip_store.active_entry(context) is not None
 
     def draw(self, context):
         layout = self.layout
@@ -246,13 +238,9 @@ class COURTSIDE_PT_analysis(SidebarPanel, bpy.types.Panel):
         info.label(text=f"Ball: {entry.ball_source}")
 
 
-class COURTSIDE_PT_labels(SidebarPanel, bpy.types.Panel):
+class COURTSIDE_PT_labels(clip_store.NeedsActiveClip, SidebarPanel, bpy.types.Panel):
     bl_idname = "COURTSIDE_PT_labels"
     bl_label = "Labels"
-
-    @classmethod
-    def poll(cls, context):
-        return clip_store.active_entry(context) is not None
 
     def draw(self, context):
         layout = self.layout

@@ -16,11 +16,11 @@ import numpy as np
 
 from ..core.bundle import Bundle, array_json, load_bundle
 from ..core.errors import CourtsideError
+from ..core.presets import shipped_folder
 from . import clip_store
 from .panels import SidebarPanel
 
-ADDON_DIR = Path(__file__).resolve().parents[1]
-DEFAULT_NETWORK = Path("presets", "models", "default.npz")
+DEFAULT_NETWORK = "default.npz"
 
 _cache: dict[str, tuple[tuple, Bundle]] = {}  # real path -> ((size, mtime), bundle)
 
@@ -28,11 +28,8 @@ _cache: dict[str, tuple[tuple, Bundle]] = {}  # real path -> ((size, mtime), bun
 # -- where the default network is ----------------------------------------------------------------------
 
 def default_network_candidates() -> list[Path]:
-    """Inside the extension folder (the build bundles presets/); from the source tree, the repository's."""
-    candidates = [ADDON_DIR / DEFAULT_NETWORK]
-    if ADDON_DIR.name == "addon":
-        candidates.append(ADDON_DIR.parent / DEFAULT_NETWORK)
-    return candidates
+    """The shipped presets/models/default.npz (inside the extension folder, or the repository's)."""
+    return [shipped_folder("models") / DEFAULT_NETWORK]
 
 
 def default_network_path() -> Path | None:

@@ -35,18 +35,9 @@ import numpy as np
 
 from .errors import CourtsideError
 from .jsonfile import json_files, read_json
+from .presets import shipped_folder
 
-def _presets_folder(kind: str) -> Path:
-    """The shipped presets: <extension>/presets/{kind} when installed (the package root holds
-    presets/), <repository>/presets/{kind} from the source tree."""
-    here = Path(__file__).resolve()
-    for root in (here.parents[1], here.parents[2]):
-        if (root / "presets" / kind).is_dir():
-            return root / "presets" / kind
-    return here.parents[2] / "presets" / kind
-
-
-PRESETS = _presets_folder("controls")
+PRESETS = shipped_folder("controls")
 
 # name -> (low, high, neutral)
 CHANNELS = {

@@ -48,6 +48,7 @@ def run(args: argparse.Namespace) -> int:
     from addon.core.bundle import load_bundle
     from addon.core.control_curves import control_presets, load_control_preset
     from addon.core.errors import CourtsideError
+    from addon.core.features import FPS
     from addon.core.styles import Style, get_style
     from addon.core.synthesis import synthesize
     from addon.exporters.usd_skel import write_usd
@@ -65,6 +66,7 @@ def run(args: argparse.Namespace) -> int:
             base = Style(base.name, base.seed, args.amplitude, base.blending, base.description)
         jobs = [(c, base.with_seed(seed)) for c in curves for seed in args.seeds]
         targets = [args.out / f"{c.name}_seed{s.seed}.{args.format}" for c, s in jobs]
+        # Refused before any synthesis runs (write_usd checks again, but only after the work is done).
         if args.single is None:
             clash = next((t for t in targets if t.exists()), None)
             if clash is not None and not args.overwrite:
@@ -81,7 +83,7 @@ def run(args: argparse.Namespace) -> int:
         return _fail(f"{exc.filename or args.out}: {exc.strerror or exc}")
 
     started = time.perf_counter()
-    total_frames = sum(int(round((args.seconds or c.duration) * 30)) for c, _ in jobs)
+    total_frames = sum(max(int(round((args.seconds or c.duration) * FPS)), 1) for c, _ in jobs)
     takes, written = [], []
     with tqdm(total=total_frames, unit="frame", disable=args.quiet, file=sys.stderr, desc="baking") as bar:
         try:
@@ -109,5 +111,5 @@ def run(args: argparse.Namespace) -> int:
     if not args.quiet:
         for path in written:
             print(f"{path}  ({Path(path).stat().st_size / 1024:,.0f} KiB)")
-        print(f"{len(jobs)} takes ({total_frames / 30:.1f} s of motion) in {seconds:.1f} s")
+        print(f"{len(jobs)} takes ({total_frames / FPS:.1f} s of motion) in {seconds:.1f} s")
     return 0

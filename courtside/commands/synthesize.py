@@ -21,14 +21,14 @@ from addon.core.bvh import format_bvh
 from addon.core.control_curves import load_control_preset
 from addon.core.controller import ControllerSettings, foot_skating, skeleton_for_bundle
 from addon.core.errors import CourtsideError
+from addon.core.presets import shipped_folder
 from addon.core.features import FPS
 from addon.core.styles import Style, get_style
 from addon.core.synthesis import synthesize
 
 NAME = "synthesize"
 HELP = "Drive a character with a trained network from a control preset and write the motion as BVH"
-REPO = Path(__file__).resolve().parents[2]
-DEFAULT_MODEL = REPO / "presets" / "models" / "default.npz"
+DEFAULT_MODEL = shipped_folder("models") / "default.npz"
 BALL_JOINT = "Ball"
 
 
