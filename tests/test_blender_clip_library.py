@@ -31,15 +31,26 @@ from blender_fixtures import registered  # noqa: E402,F401
 
 pytestmark = pytest.mark.blender
 
-CMU_DIR = REPO_ROOT.parent / "shared" / "data" / "cmu"
 TOLERANCE_M = 1e-3  # 1 mm
 # Measured: core FK vs Blender's BVH importer 0.0007 mm; our armature vs core FK 0.0008 mm (float32
 # F-curves); BVH -> FBX (bake, no simplify) -> our import 0.05 mm. All far inside 1 mm.
 
 
+# Imports write sidecars next to the mocap: every test here reads the clips from a writable copy
+# (conftest's cmu_copy), never from ../shared, whatever its permissions.
+CMU_DIR: Path = Path()
+
+
+@pytest.fixture(scope="module", autouse=True)
+def clip_folder(cmu_copy):
+    global CMU_DIR
+    CMU_DIR = cmu_copy
+    yield cmu_copy
+
+
 def cmu(name: str) -> Path:
     path = CMU_DIR / name
-    assert path.is_file(), f"test data missing: {path} (the CMU clips belong in ../shared/data/cmu)"
+    assert path.is_file(), f"test data missing: {path}"
     return path
 
 
@@ -50,9 +61,9 @@ def empty_scene():
     yield bpy.context.scene
 
 
-def import_clips(*names: str, directory: Path = CMU_DIR, **options):
-    return bpy.ops.courtside.import_clips(files=[{"name": n} for n in names], directory=f"{directory}/",
-                                          **options)
+def import_clips(*names: str, directory: Path | None = None, **options):
+    return bpy.ops.courtside.import_clips(files=[{"name": n} for n in names],
+                                          directory=f"{directory or CMU_DIR}/", **options)
 
 
 def world_joint_positions(obj, names, frames) -> np.ndarray:
@@ -175,13 +186,14 @@ def test_importing_a_folder_takes_every_mocap_file_and_writes_sidecars(tmp_path)
                                                                        "07_01.courtside.json"]
 
 
-def test_read_only_folder_gives_a_warning_not_a_failure():
-    before = sorted(os.listdir(CMU_DIR))
-    job = ImportJob(bpy.context, [cmu("06_02.bvh")], write_sidecars=True)
+def test_read_only_folder_gives_a_warning_not_a_failure(read_only_copy):
+    before = sorted(os.listdir(read_only_copy))
+    job = ImportJob(bpy.context, [read_only_copy / "06_02.bvh"], write_sidecars=True)
     job.run(bpy.context)
     assert job.done and len(job.built) == 1
-    assert len(job.warnings) == 1 and str(CMU_DIR) in job.warnings[0] and "sidecars not written" in job.warnings[0]
-    assert sorted(os.listdir(CMU_DIR)) == before
+    assert len(job.warnings) == 1 and str(read_only_copy) in job.warnings[0]
+    assert "sidecars not written" in job.warnings[0]
+    assert sorted(os.listdir(read_only_copy)) == before
 
 
 def test_sidecar_folder_option_puts_sidecars_there(tmp_path):
@@ -322,8 +334,8 @@ def run_command(*argv: str) -> int:
     return import_library.run(parser.parse_args(argv))
 
 
-def test_command_imports_the_cmu_folder_and_prints_the_table(capfd):
-    assert run_command(str(CMU_DIR)) == 0
+def test_command_imports_the_cmu_folder_and_prints_the_table(read_only_copy, capfd):
+    assert run_command(str(read_only_copy)) == 0
     out, err = capfd.readouterr()
     assert "16 clips" in out and "06_13" in out and "4905" in out and "imported in" in out
     warnings = [line for line in err.splitlines() if line.strip()]

@@ -9,6 +9,7 @@ from __future__ import annotations
 import argparse
 import importlib.metadata
 import importlib.util
+import shutil
 import tomllib
 import zipfile
 from pathlib import Path
@@ -20,7 +21,6 @@ from courtside import extension_build as eb
 from courtside.commands import build_extension as command
 
 MODULE = "bl_ext.user_default.courtside"
-CMU_DIR = eb.REPO_ROOT.parent / "shared" / "data" / "cmu"
 
 
 # -- Manifest ------------------------------------------------------------------------------
@@ -43,6 +43,7 @@ def test_committed_manifest_declares_the_agreed_fields():
     assert "wheels" not in manifest and "platforms" not in manifest
 
 
+@pytest.mark.blender  # runs Blender (bpy or its blender_ext.py)
 def test_committed_manifest_passes_blender_validate(tmp_path):
     # validate wants a package folder, so stage the add-on with the manifest unchanged.
     stage = eb.stage_extension(stage_dir=tmp_path / "stage")
@@ -63,6 +64,7 @@ def test_source_manifest_must_not_declare_generated_keys():
         eb.staged_manifest_text('id = "x"\nwheels = []\n', ["linux-x64"], [])
 
 
+@pytest.mark.blender  # runs Blender (bpy or its blender_ext.py)
 def test_blender_ext_comes_from_the_bpy_wheel_not_the_repo():
     bpy_package = Path(importlib.util.find_spec("bpy").origin).resolve().parent
     assert eb.blender_ext_script().is_relative_to(bpy_package)
@@ -97,6 +99,7 @@ def test_second_fetch_reuses_the_cache(monkeypatch):
 
 
 @pytest.mark.slow
+@pytest.mark.blender  # runs Blender (bpy or its blender_ext.py)
 def test_staged_manifest_lists_wheels_and_passes_validate(tmp_path):
     wheels = eb.fetch_wheels(["linux-x64"])
     stage = eb.stage_extension(["linux-x64"], wheels, stage_dir=tmp_path / "stage")
@@ -136,6 +139,7 @@ def test_linux_zip_holds_the_package_and_only_the_linux_wheels(linux_zip):
 
 
 @pytest.mark.slow
+@pytest.mark.blender  # runs Blender (bpy or its blender_ext.py)
 def test_linux_zip_passes_blender_validate(linux_zip):
     assert "Success" in eb.validate_extension(linux_zip)
     with zipfile.ZipFile(linux_zip) as archive:
@@ -230,9 +234,12 @@ def installed(linux_zip, user_dir):
 
 
 @pytest.fixture(scope="module")
-def restarted(installed, user_dir):
+def restarted(installed, user_dir, tmp_path_factory, cmu):
     installed.value("save_userpref")
-    return run_bpy_script(RESTART_SCRIPT, user_dir, f"{CMU_DIR}/")
+    # The import writes a sidecar next to the clip: a copy, never ../shared.
+    library = tmp_path_factory.mktemp("restart_library")
+    shutil.copyfile(cmu / "06_02.bvh", library / "06_02.bvh")
+    return run_bpy_script(RESTART_SCRIPT, user_dir, f"{library}/")
 
 
 def under(path: str, folder: Path) -> bool:
@@ -272,8 +279,7 @@ def test_extension_unregisters_and_registers_again(restarted):
 
 @pytest.mark.slow
 @pytest.mark.blender
-def test_import_operator_runs_from_the_installed_copy(restarted, cmu):
-    assert cmu == CMU_DIR  # The subprocess was given CMU_DIR; conftest fails when it is missing.
+def test_import_operator_runs_from_the_installed_copy(restarted):
     imported = restarted.value("import_clips")
     assert imported["result"] == ["FINISHED"], restarted.output_tail()
     assert imported["armatures"], imported

@@ -55,6 +55,13 @@ def test_unwritable_location_is_a_clear_error(tmp_path):
         write_sidecar(blocker / "x.courtside.json", {})
 
 
+def test_folder_without_write_bits_is_refused_even_for_root(read_only_copy):
+    target = read_only_copy / "06_02.courtside.json"
+    with pytest.raises(CourtsideError, match="read-only folder") as info:
+        write_sidecar(target, {})
+    assert str(target) in str(info.value) and not target.exists()
+
+
 def test_killed_writer_leaves_previous_sidecar_intact(tmp_path):
     path = tmp_path / "clip.courtside.json"
     write_sidecar(path, {"labels": "previous"})

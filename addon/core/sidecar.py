@@ -61,6 +61,11 @@ def read_sidecar(path) -> dict | None:
 
 
 def write_sidecar(path, data: dict) -> None:
+    # Every writer goes through here: a folder without write bits is read-only data (even for root).
+    folder = Path(path).parent
+    if folder.is_dir() and not folder_is_writable(folder):
+        raise CourtsideError(f"cannot write the sidecar: {folder} is a read-only folder (choose a sidecar "
+                             "folder)", path)
     data = {**data, "format": FORMAT, "version": VERSION}
     write_text_atomic(path, json.dumps(data, indent=2, sort_keys=False) + "\n")
 
