@@ -28,6 +28,7 @@ from dataclasses import dataclass, field
 import bpy
 import numpy as np
 
+from ..core import blas_threads
 from ..core.bonespace import pose_basis
 from ..core.control_mapping import Controls, GamepadMapper, KeyboardMapper, normalise_keys
 from ..core.controller import Controller
@@ -168,9 +169,10 @@ class LiveSession:
             self._pose_order.append(np.array([pose_bones.find(n) for n in names]))
         positions = self._start_positions()
         styles = [c.style or None for c in self.characters]
-        self.controller = Controller(self.bundle, self.skeleton, characters=len(self.characters),
-                                     style=styles, user_styles=self.user_styles, settings=self.settings,
-                                     positions=positions, shared_ball=self.shared_ball)
+        with blas_threads.runtime():  # its warm-up steps too
+            self.controller = Controller(self.bundle, self.skeleton, characters=len(self.characters),
+                                         style=styles, user_styles=self.user_styles, settings=self.settings,
+                                         positions=positions, shared_ball=self.shared_ball)
         self._keyboards = [KeyboardMapper() for _ in self.characters]
         self._pads = [GamepadMapper() for _ in self.characters]
         self._rigs = [control_rig.RigSampler(c.rig) if c.source == RIG else None for c in self.characters]
@@ -294,7 +296,8 @@ class LiveSession:
         t0 = time.perf_counter()
         controls = self.controls(dt)
         t1 = time.perf_counter()
-        self.results = self.controller.step(dt, controls)
+        with blas_threads.runtime():  # one BLAS thread: Blender's own threads keep cores busy (runtime.md)
+            self.results = self.controller.step(dt, controls)
         t2 = time.perf_counter()
         self._write(self.results)
         t3 = time.perf_counter()

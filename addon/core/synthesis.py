@@ -13,7 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from . import quat
+from . import blas_threads, quat
 from .controller import Controller, ControllerSettings
 from .features import FPS
 from .styles import Style
@@ -34,6 +34,11 @@ def synthesize(bundle, curves, seconds: float, style: Style | None = None, skele
                progress=None) -> Synthesis:
     """Run `curves` (a `core.control_curves.ControlCurves`) for `seconds` at 30 frames a second.
     `progress(done, total)` is called every 30 frames when given."""
+    with blas_threads.runtime():  # one BLAS thread: tiny products stall on a busy machine (runtime.md)
+        return _synthesize(bundle, curves, seconds, style, skeleton, settings, name, progress)
+
+
+def _synthesize(bundle, curves, seconds, style, skeleton, settings, name, progress) -> Synthesis:
     controller = Controller(bundle, skeleton, characters=1, style=style, settings=settings,
                             positions=[[0.0, 0.0, 0.0]])
     frames = max(int(round(seconds * FPS)), 1)
