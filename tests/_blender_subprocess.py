@@ -47,7 +47,7 @@ class BpyRun:
         return f"--- subprocess stdout ---\n{self.stdout[-chars:]}\n--- subprocess stderr ---\n{self.stderr[-chars:]}"
 
 
-def run_bpy_script(script: str, user_dir: Path, *argv: str, timeout: float = 120) -> BpyRun:
+def run_bpy_script(script: str, user_dir: Path, *argv: str, timeout: float = 600) -> BpyRun:
     """Run `PREAMBLE + script` with `user_dir` as Blender's user folder; parse its result line."""
     user_dir.mkdir(parents=True, exist_ok=True)
     env = dict(os.environ, BLENDER_USER_RESOURCES=str(user_dir))

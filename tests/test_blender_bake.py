@@ -411,7 +411,7 @@ def test_export_operators_in_blenders_own_process(tmp_path, library, cmu):
     assert sites, f"no pxr inside the bpy module at {bpy_dir}"
     script = EXPORT_SCRIPT.format(pxr_site=str(sites[0].parent), repo=str(REPO_ROOT), folder=str(tmp_path),
                                   library=str(library), bvh=str(cmu / CLIP))
-    run = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=120)
+    run = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=600)  # hang guard
     lines = [line for line in run.stdout.splitlines() if line.startswith("RESULT ")]
     assert lines, run.stderr[-3000:] + run.stdout[-2000:]
     out = json.loads(lines[-1][len("RESULT "):])

@@ -36,6 +36,8 @@ pytestmark = pytest.mark.blender
 
 CLIPS = ("06_02.bvh", "06_06.bvh")
 TINY = dict(epochs=1, control_epochs=1, experts=2, hidden=32, threads=1)
+# Only a guard against a hung trainer, never a speed bound: a loaded machine is slow, not wrong.
+HANG_S = 600
 
 
 @pytest.fixture(autouse=True)
@@ -83,7 +85,7 @@ def staged_run(staged, library, tmp_path_factory):
     run = tmp_path_factory.mktemp("staged_run") / "run"
     session = TrainingSession(clip_files(library), run, addon_dir=staged, **TINY).start()
     assert session.command()[2] == str(staged / "blender" / "launcher.py")
-    progress = session.wait(timeout=90)
+    progress = session.wait(timeout=HANG_S)
     assert progress.state == FINISHED, (progress, list(session.stderr_tail))
     return session
 
@@ -136,7 +138,7 @@ def test_the_installed_layout_trains_from_the_extension_folder(staged, staged_ru
 
 def test_launcher_help_from_the_staged_extension(staged, tmp_path):
     done = subprocess.run(launcher.command(sys.executable, staged, ["--help"]), cwd=tmp_path,
-                          capture_output=True, text=True, timeout=60)
+                          capture_output=True, text=True, timeout=HANG_S)
     assert done.returncode == 0, done.stderr
     assert "usage: python -m training" in done.stdout and "--progress-json" in done.stdout
 
@@ -145,13 +147,13 @@ def test_cancel_keeps_the_last_checkpoint_and_resume_finishes(library, tmp_path)
     run = tmp_path / "run"
     options = dict(TINY, epochs=3)
     session = TrainingSession(clip_files(library), run, **options).start()
-    deadline = time.perf_counter() + 60
+    deadline = time.perf_counter() + HANG_S
     while session.running and not any(e["event"] == "epoch" for e in session.events):
         assert time.perf_counter() < deadline, list(session.stderr_tail)
         session.poll()
         time.sleep(0.02)
     session.cancel()
-    progress = session.wait(timeout=30)
+    progress = session.wait(timeout=HANG_S)
     assert progress.state == CANCELLED, (progress, list(session.stderr_tail))
     assert session.process.returncode is not None  # the trainer is gone
     assert progress.epochs_done >= 1 and session.result() is None
@@ -161,7 +163,7 @@ def test_cancel_keeps_the_last_checkpoint_and_resume_finishes(library, tmp_path)
     assert info["epochs"] == 4 and 1 <= info["epochs_done"] < 4
 
     resumed = TrainingSession(clip_files(library), run, resume=True, **options).start()
-    progress = resumed.wait(timeout=60)
+    progress = resumed.wait(timeout=HANG_S)
     assert progress.state == FINISHED, (progress, list(resumed.stderr_tail))
     start = next(e for e in resumed.events if e["event"] == "start")
     assert start["resumed"] is True and start["step"] > 0 and start["epoch"] == info["epochs_done"]
@@ -194,7 +196,7 @@ def test_esc_while_building_the_dataset_stops_and_leaves_nothing_half_written(li
     run = tmp_path / "run"
     session = TrainingSession(clip_files(library), run, **TINY).start()
     operator = _ModalOperator(session)
-    deadline = time.perf_counter() + 60
+    deadline = time.perf_counter() + HANG_S
     while operator.modal(bpy.context, _Event('TIMER')) == {'PASS_THROUGH'} and session.progress.phase != "dataset":
         assert time.perf_counter() < deadline, list(session.stderr_tail)
         time.sleep(0.01)
@@ -202,7 +204,7 @@ def test_esc_while_building_the_dataset_stops_and_leaves_nothing_half_written(li
     assert operator.modal(bpy.context, _Event('MOUSEMOVE')) == {'PASS_THROUGH'}  # Blender stays usable
     assert operator.modal(bpy.context, _Event('ESC', 'PRESS')) == {'RUNNING_MODAL'}
     while (result := operator.modal(bpy.context, _Event('TIMER'))) == {'PASS_THROUGH'}:
-        assert time.perf_counter() < deadline + 30, list(session.stderr_tail)
+        assert time.perf_counter() < deadline + HANG_S, list(session.stderr_tail)
         time.sleep(0.02)
     assert result == {'CANCELLED'} and session.progress.state == CANCELLED
     assert session.process.returncode is not None  # the trainer is gone
@@ -242,7 +244,7 @@ def test_a_failing_trainer_reports_its_own_error(tmp_path):
     empty = tmp_path / "empty"
     empty.mkdir()
     session = TrainingSession([empty], tmp_path / "run", **TINY).start()
-    progress = session.wait(timeout=60)
+    progress = session.wait(timeout=HANG_S)
     assert progress.state == FAILED
     assert progress.error == f"no mocap files in {empty}"  # the trainer's `error: ...` line
     with pytest.raises(Exception, match="no mocap files"):

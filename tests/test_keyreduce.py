@@ -1,8 +1,6 @@
 """Keyframe reduction under a maximum error, checked against np.interp of the kept keys."""
 from __future__ import annotations
 
-import time
-
 import numpy as np
 import pytest
 
@@ -112,16 +110,12 @@ def test_groups_are_independent_and_match_one_at_a_time():
     assert len(batched[-1]) == 2
 
 
-def test_fast_for_a_long_clip():
-    """1,800 frames x 62 groups (31 bones' quaternions and locations) well under a second."""
+def test_a_long_clip_stays_within_the_bound():
+    """1,800 frames x 62 groups (31 bones' quaternions and locations). Its speed is measured in
+    benchmarks/bench_keyreduce.py, not asserted here."""
     frames = np.arange(1, 1801, dtype=np.float64)
     groups = [noisy_motion(1800, 4 if g % 2 == 0 else 3, seed=g) for g in range(62)]
-    started = time.perf_counter()
     kept = reduce_groups(frames, groups, 1e-4)
-    seconds = time.perf_counter() - started
-    print(f"\nreduce 62 groups x 1800 frames: {seconds * 1e3:.0f} ms, "
-          f"{sum(map(len, kept))} of {62 * 1800} keys kept")
-    assert seconds < 1.0
     assert all(max_interp_error(frames, g, k) <= 1e-4 + 1e-12 for g, k in zip(groups, kept))
 
 
