@@ -145,7 +145,9 @@ def test_launcher_help_from_the_staged_extension(staged, tmp_path):
 
 def test_cancel_keeps_the_last_checkpoint_and_resume_finishes(library, tmp_path):
     run = tmp_path / "run"
-    options = dict(TINY, epochs=3)
+    # Enough epochs that the cancel, sent after the first epoch event is seen, always lands
+    # before the end even when a loaded machine delays this loop (3 epochs once finished first).
+    options = dict(TINY, epochs=12)
     session = TrainingSession(clip_files(library), run, **options).start()
     deadline = time.perf_counter() + HANG_S
     while session.running and not any(e["event"] == "epoch" for e in session.events):
@@ -160,7 +162,7 @@ def test_cancel_keeps_the_last_checkpoint_and_resume_finishes(library, tmp_path)
     assert (run / "checkpoint.pt").is_file() and not (run / "model.npz").exists()
     assert not list(run.glob(".*.tmp"))  # nothing half-written
     info = checkpoint_info(run)
-    assert info["epochs"] == 4 and 1 <= info["epochs_done"] < 4
+    assert info["epochs"] == 13 and 1 <= info["epochs_done"] < 13
 
     resumed = TrainingSession(clip_files(library), run, resume=True, **options).start()
     progress = resumed.wait(timeout=HANG_S)
