@@ -3,11 +3,16 @@
 Handles any channel order and rotation order, position channels on any joint, End Sites, several
 roots, joint names with spaces (3ds Max "Bip01 L Thigh"), CRLF, tabs, runs of spaces and
 scientific notation. Every problem raises CourtsideError naming the file, the line and what is
-wrong. The MOTION block is converted with one numpy call, so reading is bandwidth-bound.
+wrong. The MOTION block is streamed: parsed by numpy a chunk of text at a time into one array
+allocated for the declared frames (bounded by what the file's size can hold), so memory stays near
+the motion's own size. Implausible files are errors, not clips: a frame time outside 1e-4 to 1 s,
+values beyond 1e6 file units, more than MAX_JOINT_FRAMES joint-frames.
 """
 from __future__ import annotations
 
+import io
 import os
+import re
 import warnings as warnings_module
 from dataclasses import dataclass, field
 
@@ -19,6 +24,12 @@ CHANNEL_NAMES = ("Xposition", "Yposition", "Zposition", "Xrotation", "Yrotation"
 _CHANNEL_LOOKUP = {name.lower(): i for i, name in enumerate(CHANNEL_NAMES)}
 MAX_LINE_CHARS = 1_000_000  # a MOTION line of 10,000 channels is ~150 k characters
 MAX_JOINTS = 4096
+MAX_VALUE = 1e6  # file units: beyond a kilometre in cm, a million degrees; no capture holds such values
+MIN_FRAME_TIME, MAX_FRAME_TIME = 1e-4, 1.0  # seconds: 10,000 fps down to 1 fps
+MAX_JOINT_FRAMES = 30_000_000  # frames x joints: ~1.7 GB of clip arrays (31 joints: 2.2 h at 120 fps)
+HEADER_LIMIT = 16 << 20  # the hierarchy and the MOTION header must fit in the first 16 MB
+CHUNK_BYTES = 8 << 20  # MOTION text parsed per step
+_LINE_BREAK = re.compile(rb"\r\n|\r|\n")
 
 
 @dataclass
@@ -59,51 +70,103 @@ class BVHFile:
 
 
 def read_bvh(path: str | os.PathLike) -> BVHFile:
+    """Read a BVH file, streaming its MOTION block into one preallocated array (memory ~ the motion)."""
     try:
-        with open(path, "rb") as f:
-            data = f.read()
+        f = open(path, "rb")
     except OSError as exc:
         raise CourtsideError(f"cannot read file ({exc.strerror or exc})", path) from None
-    return parse_bvh(data, path)
+    with f:
+        try:
+            return _parse_stream(f, os.fstat(f.fileno()).st_size, os.fspath(path))
+        except OSError as exc:
+            raise CourtsideError(f"cannot read file ({exc.strerror or exc})", path) from None
 
 
-def _decode(data: bytes, path) -> str:
-    if not data.strip():
-        raise CourtsideError("file is empty", path)
-    if b"\0" in data:
-        raise CourtsideError("binary data, not a BVH text file", path)
+def parse_bvh(data: bytes | str, path: str | os.PathLike = "<bvh>") -> BVHFile:
+    """The same reader as `read_bvh`, on the file's content."""
+    if isinstance(data, str):
+        data = data.encode("utf-8", "surrogatepass")
+    return _parse_stream(io.BytesIO(data), len(data), os.fspath(path))
+
+
+def _decode(data: bytes) -> str:
     try:
         return data.decode("utf-8")
     except UnicodeDecodeError:
         return data.decode("latin-1")  # joint names from old tools; any byte decodes
 
 
-def parse_bvh(data: bytes | str, path: str | os.PathLike = "<bvh>") -> BVHFile:
-    path = os.fspath(path)
-    text = _decode(data, path) if isinstance(data, (bytes, bytearray)) else data
-    if not text.strip():
+def _header_lines(block: bytes, complete: bool, path) -> tuple[list[str], int, bool]:
+    """(lines up to the 'Frame Time:' line, byte offset after it, whether that line was reached).
+    Line breaks are LF, CRLF or CR, as in the MOTION block; `complete`: the block is the whole file."""
+    raw, pos, after_motion = [], 0, -1
+    for start, end in _breaks(block, complete):
+        line = block[pos:start]
+        pos = end
+        if len(line) > MAX_LINE_CHARS:
+            raise CourtsideError(f"line is {len(line):,} characters long (limit {MAX_LINE_CHARS:,}); not a BVH file?",
+                                 path, len(raw) + 1)
+        raw.append(line)
+        tokens = line.split()
+        if after_motion < 0:
+            if tokens and tokens[0].upper() == b"MOTION":
+                after_motion = 0
+        elif tokens:
+            after_motion += 1
+            if after_motion == 2:  # "Frames:" and "Frame Time:" read
+                break
+    return _decode(b"\n".join(raw)).split("\n"), pos, after_motion == 2
+
+
+def _breaks(block: bytes, complete: bool):
+    """(start, end) of each line break, lazily (the header is read without touching the MOTION
+    lines); the end of a complete file ends its last line."""
+    end = 0
+    for match in _LINE_BREAK.finditer(block):
+        end = match.end()
+        yield match.start(), end
+    if complete and end < len(block):
+        yield len(block), len(block)
+
+
+def _parse_stream(f, size: int, path: str) -> BVHFile:
+    block = f.read(HEADER_LIMIT)
+    if not block.strip():
         raise CourtsideError("file is empty", path)
-    lines = text.splitlines()
-    longest = max(range(len(lines)), key=lambda i: len(lines[i]))
-    if len(lines[longest]) > MAX_LINE_CHARS:
-        raise CourtsideError(
-            f"line is {len(lines[longest]):,} characters long (limit {MAX_LINE_CHARS:,}); not a BVH file?",
-            path, longest + 1)
+    if b"\0" in block:
+        raise CourtsideError("binary data, not a BVH text file", path)
+    complete = len(block) >= size
+    lines, offset, found = _header_lines(block, complete, path)
+    if not found and not complete:
+        raise CourtsideError(f"no MOTION section with 'Frames:' and 'Frame Time:' in the first "
+                             f"{HEADER_LIMIT >> 20} MB; not a BVH file?", path)
     hierarchy, motion_line = _parse_hierarchy(lines, path)
-    motion, frame_time, warnings = _parse_motion(lines, motion_line, sum(map(len, hierarchy["channels"])), path)
+    frames, frame_time = _parse_header(lines, motion_line, path)
+    channel_count = sum(map(len, hierarchy["channels"]))
+    if channel_count == 0:
+        raise CourtsideError("the hierarchy has no channels: nothing in it moves", path, motion_line)
+    joint_frames = frames * len(hierarchy["names"])
+    if joint_frames > MAX_JOINT_FRAMES:
+        raise CourtsideError(f"the file declares {frames:,} frames of {len(hierarchy['names'])} joints "
+                             f"({joint_frames:,} joint-frames, limit {MAX_JOINT_FRAMES:,}); split the file",
+                             path, motion_line)
+    motion, warnings = _read_motion(block[offset:], f, max(size - offset, 0), frames, channel_count,
+                                    len(lines) + 1, path)
     return BVHFile(path=path, motion=motion, frame_time=frame_time, warnings=warnings, **hierarchy)
 
 
 def _numbers(tokens: list[str], count: int, what: str, path, lineno) -> list[float]:
     if len(tokens) != count:
         raise CourtsideError(f"{what} needs {count} numbers, found {len(tokens)}", path, lineno)
-    try:
-        values = [float(t) for t in tokens]
-    except ValueError:
-        bad = next(t for t in tokens if not _is_float(t))
-        raise CourtsideError(f"{what}: '{bad[:40]}' is not a number", path, lineno) from None
+    bad = next((t for t in tokens if not _is_float(t)), None)
+    if bad is not None:
+        raise CourtsideError(f"{what}: '{bad[:40]}' is not a number", path, lineno)
+    values = [float(t) for t in tokens]
     if not all(np.isfinite(values)):
         raise CourtsideError(f"{what}: value is NaN or infinite", path, lineno)
+    big = next((v for v in values if abs(v) > MAX_VALUE), None)
+    if big is not None:
+        raise CourtsideError(f"{what}: value {big:g} is beyond +-{MAX_VALUE:g}; not motion capture data?", path, lineno)
     return values
 
 
@@ -230,13 +293,13 @@ def _header_value(lines, i, label, path):
         i += 1
     if i == len(lines):
         raise CourtsideError(f"MOTION section ends before '{label}'", path, i)
-    line = lines[i].strip()
+    line = " ".join(lines[i].split())  # "Frame\tTime:" and runs of spaces read like "Frame Time:"
     if not line.lower().startswith(label.lower()):
         raise CourtsideError(f"expected '{label}'", path, i + 1)
     return line[len(label):].strip(), i + 1
 
 
-def _parse_motion(lines, i, channel_count, path):
+def _parse_header(lines, i, path) -> tuple[int, float]:
     value, i = _header_value(lines, i, "Frames:", path)
     try:
         frames = int(value)
@@ -245,60 +308,146 @@ def _parse_motion(lines, i, channel_count, path):
     if frames <= 0:
         raise CourtsideError(f"the file declares {frames} frames; a clip needs at least one", path, i)
     value, i = _header_value(lines, i, "Frame Time:", path)
-    try:
-        frame_time = float(value)
-    except ValueError:
-        raise CourtsideError(f"frame time '{value[:40]}' is not a number", path, i) from None
-    if not np.isfinite(frame_time) or frame_time <= 0:
-        raise CourtsideError(f"frame time must be a positive number, found {value}", path, i)
-    first = i
-    body = lines[first:first + frames]
-    warnings = []
-    extra = [k for k, line in enumerate(lines[first + frames:]) if line.strip()]
-    if extra:
-        warnings.append(f"{len(extra)} lines after the declared {frames} frames were ignored")
-    while body and not body[-1].strip():  # tolerate blank lines only at the end
-        body.pop()
-    if len(body) < frames:
-        raise CourtsideError(f"the file declares {frames} frames but has {len(body)} (truncated?)", path,
-                             first + len(body) + 1)
-    if channel_count == 0:
-        return np.zeros((frames, 0)), frame_time, warnings
-    text = " ".join(body)
-    # np.fromstring parses in C and stops early at anything that is not a number; the count check
-    # catches that (and a wrong number of values), then a slow pass names the line. NaN and inf
-    # parse, and are rejected just below.
-    with warnings_module.catch_warnings():
-        warnings_module.simplefilter("ignore", DeprecationWarning)
-        values = np.fromstring(text, dtype=np.float64, sep=" ")
-    if len(values) != frames * channel_count:
-        tokens = text.split()
-        if len(tokens) != frames * channel_count:
-            _raise_bad_count(body, channel_count, first, path)
-        _raise_bad_number(body, first, path)
-    motion = values.reshape(frames, channel_count)
-    bad = ~np.isfinite(motion)
-    if bad.any():
-        row = int(np.argmax(bad.any(axis=1)))
-        raise CourtsideError("value is NaN or infinite", path, first + row + 1)
-    return motion, frame_time, warnings
+    if not _is_float(value):
+        raise CourtsideError(f"frame time '{value[:40]}' is not a number", path, i)
+    frame_time = float(value)
+    # A frame time of 1e-9 s would make every fps-sized window (smoothing kernels, filters) huge.
+    if not (np.isfinite(frame_time) and MIN_FRAME_TIME <= frame_time <= MAX_FRAME_TIME):
+        raise CourtsideError(f"frame time must be a positive number of seconds from {MIN_FRAME_TIME:g} to "
+                             f"{MAX_FRAME_TIME:g} (1 to 10,000 frames per second), found {value[:40]}", path, i)
+    return frames, frame_time
 
 
-def _raise_bad_count(body, channel_count, first, path):
-    for k, line in enumerate(body):
-        count = len(line.split())
-        if count != channel_count:
-            raise CourtsideError(f"expected {channel_count} values (one per channel), found {count}", path,
-                                 first + k + 1)
-    raise CourtsideError("wrong number of values in the MOTION section", path)  # unreachable guard
+# Bytes numpy's parser (and str.split) treat as separators; line breaks are LF, CR and CRLF.
+_SPACE = np.zeros(256, dtype=bool)
+_SPACE[list(b" \t\n\r\x0b\x0c")] = True
 
 
-def _raise_bad_number(body, first, path):
-    for k, line in enumerate(body):
-        for token in line.split():
-            if not _is_float(token):
-                raise CourtsideError(f"'{token[:40]}' is not a number", path, first + k + 1)
-    raise CourtsideError("MOTION section holds values that are not numbers", path)
+def _read_motion(first: bytes, f, size: int, frames: int, channels: int, first_line: int, path):
+    """(motion (frames, channels) float64, warnings): the MOTION lines, a chunk of text at a time.
+
+    The array is allocated once, never larger than the file can fill (a line of C values takes at
+    least 2C bytes), so a header declaring a billion frames costs nothing before the truncation error.
+    """
+    rows = min(frames, (size + 1) // (2 * channels))
+    motion = np.empty((rows, channels))
+    state = _MotionState(motion, frames, channels, path)
+    carry = b""
+    chunk = first
+    line = first_line
+    while True:
+        data = carry + chunk if carry else chunk
+        eof = not chunk or len(data) == 0
+        if not eof:
+            cut = max(data.rfind(b"\n"), data.rfind(b"\r")) + 1
+            if cut == len(data) and data.endswith(b"\r"):  # maybe half of a CRLF: decide with the next chunk
+                cut -= 1
+            if cut <= 0:
+                carry = data
+                if len(carry) > MAX_LINE_CHARS:
+                    raise CourtsideError(f"line is over {MAX_LINE_CHARS:,} characters long; not a BVH file?",
+                                         path, line)
+                chunk = f.read(CHUNK_BYTES)
+                continue
+            carry = data[cut:]
+            data = data[:cut]
+        line = state.feed(data, line, final=eof)
+        if eof:
+            break
+        chunk = f.read(CHUNK_BYTES)
+    return state.finish(first_line)
+
+
+class _MotionState:
+    """Lines of the MOTION block fed chunk by chunk: value rows, blank lines, lines past the end."""
+
+    def __init__(self, motion, frames, channels, path):
+        self.motion, self.frames, self.channels, self.path = motion, frames, channels, path
+        self.filled = 0  # rows written
+        self.slots = 0  # lines consumed of the declared frames (rows, and blank lines once one is seen)
+        self.blank_line = None  # first blank line inside the declared frames (fine only if nothing follows)
+        self.extra = 0  # non-blank lines after the declared frames
+
+    def feed(self, data: bytes, line: int, final: bool) -> int:
+        """Take whole lines (`data` ends at a line break unless `final`); returns the next line number."""
+        if not data:
+            return line
+        a = np.frombuffer(data, dtype=np.uint8)
+        nxt = np.empty_like(a)
+        nxt[:-1], nxt[-1] = a[1:], 0
+        ends = np.flatnonzero((a == 10) | ((a == 13) & (nxt != 10)))
+        if final and (len(ends) == 0 or ends[-1] != len(a) - 1):
+            ends = np.append(ends, len(a))
+        starts = np.concatenate([[0], ends[:-1] + 1])
+        longest = int(np.argmax(ends - starts))
+        if ends[longest] - starts[longest] > MAX_LINE_CHARS:
+            raise CourtsideError(f"line is {int(ends[longest] - starts[longest]):,} characters long "
+                                 f"(limit {MAX_LINE_CHARS:,}); not a BVH file?", self.path, line + longest)
+        space = _SPACE[a]
+        token = ~space
+        token[1:] &= space[:-1]
+        first_chars = np.flatnonzero(token)
+        counts = np.searchsorted(first_chars, ends) - np.searchsorted(first_chars, starts)
+        m = min(len(counts), self.frames - self.slots)
+        if m > 0:
+            self._rows(data, starts[:m], ends[:m], counts[:m], line)
+        self.extra += int(np.count_nonzero(counts[max(m, 0):]))
+        return line + len(counts)
+
+    def _rows(self, data, starts, ends, counts, line):
+        c = self.channels
+        if self.blank_line is not None:
+            if counts.any():
+                self._count_error(0, self.blank_line)
+            self.slots += len(counts)
+            return
+        bad = np.flatnonzero(counts != c)
+        k = int(bad[0]) if len(bad) else len(counts)
+        if k:
+            text = data[starts[0]:ends[k - 1]]
+            with warnings_module.catch_warnings():
+                warnings_module.simplefilter("ignore", DeprecationWarning)
+                values = np.fromstring(text, dtype=np.float64, sep=" ")
+            if len(values) != k * c:  # numpy stopped at something that is not a number: name it
+                self._number_error(data, starts[:k], ends[:k], line)
+            values = values.reshape(k, c)
+            out_of_range = ~(np.abs(values) <= MAX_VALUE)  # NaN too
+            if out_of_range.any():
+                row = int(np.argmax(out_of_range.any(axis=1)))
+                value = values[row][out_of_range[row]][0]
+                problem = ("value is NaN or infinite" if not np.isfinite(value) else
+                           f"value {value:g} is beyond +-{MAX_VALUE:g}; not motion capture data?")
+                raise CourtsideError(problem, self.path, line + row)
+            if self.filled + k > len(self.motion):  # only if the file grew while it was read
+                raise CourtsideError("the file changed while it was read", self.path, line)
+            self.motion[self.filled:self.filled + k] = values
+            self.filled += k
+        self.slots += k
+        if k < len(counts):
+            if counts[k]:
+                self._count_error(int(counts[k]), line + k)
+            self.blank_line = line + k
+            self._rows(data, starts[k + 1:], ends[k + 1:], counts[k + 1:], line + k + 1)
+            self.slots += 1
+
+    def _count_error(self, found, line):
+        raise CourtsideError(f"expected {self.channels} values (one per channel), found {found}", self.path, line)
+
+    def _number_error(self, data, starts, ends, line):
+        for k, (s, e) in enumerate(zip(starts, ends)):
+            for token in data[s:e].split():
+                if not _is_float(token.decode("latin-1")):
+                    raise CourtsideError(f"'{token.decode('latin-1')[:40]}' is not a number", self.path, line + k)
+        raise CourtsideError("MOTION section holds values that are not numbers", self.path, line)
+
+    def finish(self, first_line):
+        if self.filled < self.frames:
+            raise CourtsideError(f"the file declares {self.frames} frames but has {self.filled} (truncated?)",
+                                 self.path, first_line + self.filled)
+        warnings = []
+        if self.extra:
+            warnings.append(f"{self.extra} lines after the declared {self.frames} frames were ignored")
+        return self.motion, warnings
 
 
 def format_bvh(names, parents, offsets, channels, motion, frame_time, tails=None) -> str:

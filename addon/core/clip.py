@@ -101,51 +101,85 @@ def snap_fps(fps: float) -> float:
     return fps
 
 
+UNIT_SCALE_RANGE = (1e-4, 1e4)  # metres per file unit: micrometre-ish to 10 km; anything else is a mistake
+_FRAME_BLOCK = 16384  # frames converted per step: temporaries stay a few MB whatever the clip's length
+
+
+def check_unit_scale(value, what="unit scale", path=None) -> float:
+    """A finite number in UNIT_SCALE_RANGE, else a CourtsideError naming `what`."""
+    lo, hi = UNIT_SCALE_RANGE
+    ok = isinstance(value, (int, float, np.floating, np.integer)) and not isinstance(value, bool)
+    if not ok or not np.isfinite(value) or not lo <= value <= hi:
+        raise CourtsideError(f"{what} must be a finite number in [{lo:g}, {hi:g}] metres per file unit, "
+                             f"got {value!r}", path)
+    return float(value)
+
+
 def clip_from_bvh(bvh: BVHFile, unit_scale: float | None = None, name: str | None = None) -> Clip:
     """Convert a parsed BVH to a Clip in metres and Blender axes (nothing trimmed yet)."""
     skeleton = Skeleton(bvh.names, bvh.parents, bvh.offsets, bvh.tails)
     roles = detect_roles(skeleton)
     axis = up_axis(skeleton, roles.get("head"), [roles.get("left_foot"), roles.get("right_foot")])
     if unit_scale is None:
-        unit_scale, unit_name = detect_unit_scale(standing_height(skeleton, axis))
+        height = standing_height(skeleton, axis)
+        unit_scale, unit_name = detect_unit_scale(height)
+        if unit_name == "auto":  # scaled to a typical height: refuse a skeleton of (nearly) no size
+            check_unit_scale(unit_scale, f"the skeleton is {height:g} units tall; the unit scale that makes it "
+                                         "1.75 m", bvh.path)
     else:
+        unit_scale = check_unit_scale(unit_scale, path=bvh.path)
         unit_name = "user"
-    rotations, translations = _local_transforms(bvh)
-    if axis == 1:  # Y up: conjugate every rotation by the axis change, rotate every translation
-        rotations = y_up_to_z_up(rotations, quaternion=True)
-        translations = y_up_to_z_up(translations)
-        skeleton = skeleton.rotated(_Y_UP_TO_Z_UP)
-    elif axis == 0:
+    if axis == 0:
         raise CourtsideError("the skeleton stands along the X axis; only Y-up and Z-up files are supported",
                              bvh.path)
+    rotations, translations = _local_transforms(bvh, y_up=axis == 1, scale=unit_scale)
+    if axis == 1:
+        skeleton = skeleton.rotated(_Y_UP_TO_Z_UP)
     skeleton = skeleton.scaled(unit_scale)
-    translations = translations * unit_scale
     stem = os.path.splitext(os.path.basename(bvh.path))[0]
-    return Clip(name=name or stem, skeleton=skeleton, rotations=quat.make_continuous(rotations),
+    return Clip(name=name or stem, skeleton=skeleton, rotations=rotations,
                 translations=translations, fps=snap_fps(bvh.fps), source=bvh.path,
                 unit_scale=float(unit_scale), unit_name=unit_name)
 
 
-def _local_transforms(bvh: BVHFile):
+def _local_transforms(bvh: BVHFile, y_up: bool, scale: float):
+    """(rotations (F, J, 4) sign-continuous, translations (F, J, 3) in metres), Blender axes.
+
+    Filled block by block of frames into the two output arrays, so no temporary is clip-sized.
+    """
     frames, joints = bvh.frames, len(bvh.names)
     cols = bvh.channel_columns()
     rotations = np.empty((frames, joints, 4))
-    translations = np.broadcast_to(bvh.offsets, (frames, joints, 3)).copy()
-    # Position channels replace the offset (as MotionBuilder and Blender's importer read them).
-    for axis in range(3):
-        animated = np.flatnonzero(cols[:, axis] >= 0)
-        translations[:, animated, axis] = bvh.motion[:, cols[animated, axis]]
+    translations = np.empty((frames, joints, 3))
     # Joints sharing a rotation order are converted in one call.
     orders: dict[str, list[int]] = {}
     for j in range(joints):
         orders.setdefault(bvh.rotation_order(j), []).append(j)
-    for order, group in orders.items():
-        if not order:
-            rotations[:, group] = quat.identity()
-            continue
-        order_cols = np.array([[cols[j, 3 + "XYZ".index(a)] for a in order] for j in group])
-        angles = np.radians(bvh.motion[:, order_cols])  # (F, G, len(order))
-        rotations[:, group] = quat.from_euler(angles, order)
+    order_cols = {order: np.array([[cols[j, 3 + "XYZ".index(a)] for a in order] for j in group])
+                  for order, group in orders.items() if order}
+    sign = np.ones(joints)
+    last = None  # the previous block's last rotations, before their sign flips
+    for s in range(0, frames, _FRAME_BLOCK):
+        e = min(s + _FRAME_BLOCK, frames)
+        motion = bvh.motion[s:e]
+        rot = np.empty((e - s, joints, 4))
+        trans = np.broadcast_to(bvh.offsets, (e - s, joints, 3)).copy()
+        # Position channels replace the offset (as MotionBuilder and Blender's importer read them).
+        for axis in range(3):
+            animated = np.flatnonzero(cols[:, axis] >= 0)
+            trans[:, animated, axis] = motion[:, cols[animated, axis]]
+        for order, group in orders.items():
+            rot[:, group] = quat.from_euler(np.radians(motion[:, order_cols[order]]), order) if order else quat.identity()
+        if y_up:  # conjugate every rotation by the axis change, rotate every translation
+            rot = y_up_to_z_up(rot, quaternion=True)
+            trans = y_up_to_z_up(trans)
+        translations[s:e] = trans * scale
+        # quat.make_continuous across blocks: the flips compare each frame with the unflipped previous one.
+        previous = np.concatenate([rot[:1] if last is None else last[None], rot[:-1]])
+        last = rot[-1].copy()
+        flips = np.cumprod(np.where(np.sum(rot * previous, axis=-1) < 0, -1.0, 1.0), axis=0) * sign
+        sign = flips[-1]
+        rotations[s:e] = rot * flips[..., None]
     return rotations, translations
 
 

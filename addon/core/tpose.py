@@ -73,5 +73,7 @@ def detect_tpose(clip: Clip) -> int | None:
 def remove_frame(clip: Clip, frame: int) -> Clip:
     """Drop the calibration frame, measuring the standing height on it first (legs straight)."""
     height = pose_height(clip.skeleton, clip.rotations[frame], clip.translations[frame])
-    keep = np.delete(np.arange(clip.frames), frame)
+    # The first or last frame (the only candidates): a slice, so a long clip is not copied.
+    keep = (slice(1, None) if frame == 0 else slice(0, -1) if frame == clip.frames - 1
+            else np.delete(np.arange(clip.frames), frame))
     return clip.with_frames(keep, tpose_frame=frame, standing_height_m=height)
