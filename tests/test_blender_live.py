@@ -20,6 +20,7 @@ from addon.blender import bake, control_rig, live_ops, live_session, live_ui  # 
 from addon.blender.curves import clip_channels  # noqa: E402
 from addon.blender.live_session import Character, LiveSession  # noqa: E402
 from addon.core.errors import CourtsideError  # noqa: E402
+from addon.core.frame_clock import FrameClock  # noqa: E402
 
 pytestmark = pytest.mark.blender
 
@@ -198,11 +199,19 @@ def test_gamepad_without_a_pad_is_neutral_with_a_status(armature, bundle):
 
 
 class _ModalOperator:
+    """The operator's modal methods on a plain object, with a synthetic clock (`now` is advanced
+    by the test) in place of the real one, so the steps owed per timer event are exact."""
     modal = live_ops.COURTSIDE_OT_live_start.modal
     _finish = live_ops.COURTSIDE_OT_live_start._finish
 
     def __init__(self, session):
         self._session, self._timer, self.reports = session, None, []
+        self.now = 0.0
+        self._clock = FrameClock(live_session.STEP_S)
+        self._clock.start(self.now)
+
+    def _now(self):
+        return self.now
 
     def report(self, kind, message):
         self.reports.append((sorted(kind)[0], message))
@@ -229,20 +238,27 @@ def test_modal_operator_with_fake_events(armature):
     assert operator.modal(context, _Event('K', 'PRESS')) == {'PASS_THROUGH'}  # not a live key
     assert operator.modal(context, _Event('R', 'PRESS', shift=True)) == {'RUNNING_MODAL'}
     assert session.recording
-    for _ in range(10):
+    for _ in range(10):  # a timer on time: one step per event
+        operator.now += live_session.STEP_S
         assert operator.modal(context, _Event('TIMER')) == {'PASS_THROUGH'}
     assert session.ticks == 10 and len(session.recordings[0]) == 10
+    for _ in range(4):  # Blender lagging, a timer event every 0.1 s: 3 steps each, real time kept
+        operator.now += 0.1
+        assert operator.modal(context, _Event('TIMER')) == {'PASS_THROUGH'}
+    assert session.ticks == 22 and len(session.recordings[0]) == 22
+    assert operator.modal(context, _Event('TIMER')) == {'PASS_THROUGH'}  # no time passed: no step
+    assert session.ticks == 22
     assert context.window_manager.courtside_live.ms_total > 0
     assert operator.modal(context, _Event('W', 'RELEASE')) == {'RUNNING_MODAL'}
     assert "W" not in session.pressed
     assert operator.modal(context, _Event('ESC', 'PRESS')) == {'CANCELLED'}
     assert not session.running and live_ops.active_session() is None
     assert armature.animation_data.action == action
-    assert operator.reports and "stopped after 10 steps" in operator.reports[-1][1]
+    assert operator.reports and "stopped after 22 steps" in operator.reports[-1][1]
     # The recording bakes through the UNDO-able operator, as a strip of the Courtside NLA track.
     assert bpy.ops.courtside.bake_recording() == {'FINISHED'}
     strips = armature.animation_data.nla_tracks["Courtside"].strips
-    assert len(strips) == 1 and strips[0].frame_end - strips[0].frame_start + 1 >= 10
+    assert len(strips) == 1 and strips[0].frame_end - strips[0].frame_start + 1 >= 22
 
 
 def test_save_style_preset_is_listed(tmp_path, armature):

@@ -6,9 +6,12 @@ the pose) and shows the timing; everything else is in `live_session`, which the 
 """
 from __future__ import annotations
 
+import time
+
 import bpy
 
 from ..core.errors import CourtsideError
+from ..core.frame_clock import FrameClock
 from . import live_session, network_ui
 from .live_session import Character, LiveSession
 
@@ -136,6 +139,10 @@ class COURTSIDE_OT_live_start(bpy.types.Operator):
             self.report({'ERROR'}, str(error))
             return {'CANCELLED'}
         wm = context.window_manager
+        # The timer only wakes the loop; the clock says how many 1/30 s steps the real time owes,
+        # so a lagging Blender catches up instead of playing (and recording) in slow motion.
+        self._clock = FrameClock(live_session.STEP_S)
+        self._clock.start(self._now())
         self._timer = wm.event_timer_add(live_session.STEP_S, window=context.window)
         wm.modal_handler_add(self)
         _set_header(context, self._session.header_text())
@@ -150,6 +157,10 @@ class COURTSIDE_OT_live_start(bpy.types.Operator):
             return {'CANCELLED'}
         return {'FINISHED'}
 
+    @staticmethod
+    def _now() -> float:
+        return time.perf_counter()
+
     def modal(self, context, event):
         session = self._session
         if _state["stop"] or not session.running:
@@ -160,8 +171,12 @@ class COURTSIDE_OT_live_start(bpy.types.Operator):
         if kind == 'TIMER':
             if getattr(event, "timer", None) not in (None, self._timer) and self._timer is not None:
                 return {'PASS_THROUGH'}  # another operator's timer
+            steps = self._clock.advance(self._now())
+            if steps == 0:
+                return {'PASS_THROUGH'}
             try:
-                session.tick(live_session.STEP_S)
+                for _ in range(steps):
+                    session.tick(live_session.STEP_S)
             except Exception as error:  # noqa: BLE001 - a live run must end cleanly, with a report
                 self.report({'ERROR'}, f"Live session stopped: {error}")
                 return self._finish(context)
