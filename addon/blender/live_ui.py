@@ -10,15 +10,12 @@ the preferences' folder, else in `<temp>/courtside-styles` (from the source tree
 """
 from __future__ import annotations
 
-import json
-import re
 import tempfile
 from pathlib import Path
 
 import bpy
 
 from ..core import styles as core_styles
-from ..core.atomic import write_text_atomic
 from ..core.errors import CourtsideError
 from . import control_rig, live_ops, network_ui, prefs
 from .panels import SidebarPanel
@@ -86,10 +83,6 @@ class COURTSIDE_PG_live_status(bpy.types.PropertyGroup):
         description="The characters share one ball: the first starts with it, the others defend and steal it (F)")
 
 
-def _slug(name: str) -> str:
-    return re.sub(r"[^A-Za-z0-9_.-]+", "_", name).strip("._") or "style"
-
-
 class COURTSIDE_OT_save_style_preset(bpy.types.Operator):
     """Save a style (noise seed and amplitude) as a user style preset"""
 
@@ -120,10 +113,8 @@ class COURTSIDE_OT_save_style_preset(bpy.types.Operator):
             self.report({'ERROR'}, str(error))
             return {'CANCELLED'}
         folder = Path(bpy.path.abspath(self.folder)) if self.folder else user_styles_folder(create=True)
-        path = folder / f"{_slug(style.name)}.json"
         try:
-            folder.mkdir(parents=True, exist_ok=True)
-            write_text_atomic(path, json.dumps(style.to_json(), indent=1) + "\n")
+            path = core_styles.save_style(style, folder)  # a safe file name from the typed name
         except OSError as error:
             self.report({'ERROR'}, f"cannot write the style preset: {error}")
             return {'CANCELLED'}

@@ -57,6 +57,7 @@ from .features import (BALL_CONTROL_RADIUS, BALL_KEYS, CONTROL_PER_KEY, FPS, FUT
 from .control_mapping import TURN_RATE_MAX
 from .ik import apply_two_bone, matrix as _matrix, length as _norm, two_bone_ik
 from .labels import LABELS
+from .names import safe_component
 from .skeleton import Skeleton
 from .styles import Style, StyleNoise, get_style
 
@@ -401,6 +402,8 @@ def skeleton_for_bundle(bundle: Bundle, path=None, search=()) -> Skeleton:
     folders = list(search) or [Path(__file__).resolve().parents[3] / "shared" / "data" / "cmu"]
     for folder in folders:
         for name in clips:
+            if not isinstance(name, str) or safe_component(name) != name:  # metadata is data: no "../x", no "/x"
+                continue
             candidate = Path(folder) / name
             if candidate.is_file():
                 skeleton = load_clip(candidate, remove_tpose=False, use_sidecar=False).skeleton

@@ -17,14 +17,17 @@ the name of a shipped one wins:
 """
 from __future__ import annotations
 
+import json
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
+from .atomic import write_text_atomic
 from .errors import CourtsideError
 from .jsonfile import json_files, read_json
+from .names import file_in
 from .presets import shipped_folder
 
 PRESETS = shipped_folder("styles")
@@ -101,6 +104,21 @@ def read_style(path) -> Style:
     return style_from_json(read_json(path, "style preset"), Path(path))
 
 
+def save_style(style: Style, folder) -> Path:
+    """Write `style` as a preset `<folder>/<its name>.json`, atomically; returns the file.
+
+    The name is the user's (or a file's) text, so the file name is `names.safe_component` of it and
+    is checked to stay inside `folder`; the preset keeps its name as written inside the JSON."""
+    folder = Path(folder)
+    path = file_in(folder, style.name, ".json", fallback="style")
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise CourtsideError(f"cannot make the style folder ({exc.strerror or exc})", folder) from None
+    write_text_atomic(path, json.dumps(style.to_json(), indent=1) + "\n")
+    return path
+
+
 def load_styles(user_folder=None) -> dict[str, Style]:
     """Every style preset by name: the shipped ones, then the user's (which win on a name clash)."""
     styles = {}
@@ -168,5 +186,5 @@ class StyleNoise:
         return mixed
 
 
-__all__ = ["Style", "Blending", "STEADY", "StyleNoise", "load_styles", "get_style", "read_style",
+__all__ = ["Style", "Blending", "STEADY", "StyleNoise", "load_styles", "get_style", "read_style", "save_style",
            "style_from_json", "PRESETS"]

@@ -17,6 +17,9 @@ Time code f is frame f of the take; timeCodesPerSecond = framesPerSecond = the t
 """
 from __future__ import annotations
 
+import errno
+import os
+import re
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -24,7 +27,7 @@ import numpy as np
 
 from ..core import quat
 from ..core.contacts import CONTACT_BONES
-from ..core.atomic import write_atomic_path
+from ..core.atomic import NO_SPACE, write_atomic_path
 from ..core.errors import CourtsideError
 from ..core.labels import LABELS
 from ..core.take import Take
@@ -170,7 +173,8 @@ def _check_request(path: Path, takes: list, up_axis: str, overwrite: bool) -> No
                                  "(joint names or hierarchy); one USD file holds one skeleton", path)
         if abs(float(take.fps) - float(first.fps)) > 1e-9:
             raise CourtsideError(f"takes '{first.name}' ({first.fps:g} fps) and '{take.name}' ({take.fps:g} fps) "
-                                 "have different frame rates; resample them to one rate first", path)
+                                 "have different frame rates; resample them to one rate first "
+                                 "(core.retime.common_rate; Export USD's Frame Rate option does it)", path)
     if path.exists() and not overwrite:
         raise CourtsideError("the file exists; pass overwrite=True to replace it", path)
 
@@ -277,16 +281,48 @@ def _write_ball(stage, ball_path, ball: np.ndarray, y_up: bool):
 
 def _export_atomic(stage, path: Path) -> None:
     """Export the root layer through a temporary file beside `path` (same extension, so the same
-    format), renamed into place: a failure leaves the old file or none, never half a file."""
+    format), renamed into place: a failure leaves the old file or none, never half a file.
+
+    USD reports a failed write as a list of C++ diagnostics (thousands of lines on a full disk, one
+    per buffer flush); the user gets one line: the file and the first reason."""
+    Tf = _pxr()[2]
+
     def export(tmp: Path) -> None:
+        trap = Tf.DiagnosticTrap() if hasattr(Tf, "DiagnosticTrap") else None  # USD 25.05+
+        trapped, ok = [], False
         try:
-            ok = stage.GetRootLayer().Export(str(tmp))
-        except Exception as exc:  # Tf.ErrorException: pxr's own message
-            raise CourtsideError(f"USD could not write the file ({exc})", path) from None
+            if trap is not None:
+                with trap as caught:
+                    try:
+                        ok = stage.GetRootLayer().Export(str(tmp))
+                    finally:  # diagnostics not raised as the exception: keep them from stderr
+                        trapped = [e.commentary for e in caught.GetErrors()]
+                        caught.Clear()
+            else:
+                ok = stage.GetRootLayer().Export(str(tmp))
+        except Exception as exc:  # Tf.ErrorException: its args are the Tf.Error diagnostics
+            raise CourtsideError(f"USD could not write the file ({usd_failure(exc, trapped)})", path) from None
         if not ok:
-            raise CourtsideError("USD could not write the file", path)
+            raise CourtsideError(f"USD could not write the file ({usd_failure(None, trapped)})", path)
 
     write_atomic_path(path, export)
+
+
+def usd_failure(exc, commentaries=()) -> str:
+    """One short reason from a failed USD call: 'No space left on device' when any diagnostic says
+    so, else the first diagnostic's own words (no C++ function names, file names or line numbers)."""
+    texts = [str(getattr(a, "commentary", a)) for a in (exc.args if exc is not None else ())] + list(commentaries)
+    texts = [t.strip() for t in texts if str(t).strip()]
+    full = os.strerror(errno.ENOSPC).lower()
+    if any(full in t.lower() or NO_SPACE.lower() in t.lower() for t in texts):
+        return NO_SPACE
+    if not texts:
+        return "it reported no reason"
+    first = texts[0].splitlines()[0]
+    quoted = re.search(r" : '(.*)'$", first)  # "Error in 'Fn' at line N in file F : 'what went wrong'"
+    first = quoted.group(1) if quoted else first
+    more = f" and {len(texts) - 1} more" if len(texts) > 1 else ""
+    return (first if len(first) <= 200 else first[:200] + "...") + more
 
 
 # ------------------------------------------------------------------------------ the read paths

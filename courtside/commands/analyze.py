@@ -12,6 +12,7 @@ from addon.core.contacts import CONTACT_BONES, ContactSettings
 from addon.core.errors import CourtsideError
 from addon.core.labels import format_statistics, label_statistics
 from addon.core.library import find_mocap, load_clip
+from addon.core.names import file_in
 from addon.core.sidecar import folder_is_writable, new_sidecar, read_sidecar, sidecar_path, write_sidecar
 
 NAME = "analyze"
@@ -44,7 +45,7 @@ def _analyze_one(path: Path, args):
     if args.plot:
         from ..plots import plot_analysis
 
-        plot_analysis(analysis, args.plot / f"{clip.name}.png")
+        plot_analysis(analysis, file_in(args.plot, clip.name, ".png", fallback="clip"))
     return analysis, side_file
 
 

@@ -49,6 +49,7 @@ def run(args: argparse.Namespace) -> int:
     from addon.core.control_curves import control_presets, load_control_preset
     from addon.core.errors import CourtsideError
     from addon.core.features import FPS
+    from addon.core.names import file_in
     from addon.core.styles import Style, get_style
     from addon.core.synthesis import synthesize
     from addon.exporters.usd_skel import write_usd
@@ -65,13 +66,14 @@ def run(args: argparse.Namespace) -> int:
         if args.amplitude is not None:
             base = Style(base.name, base.seed, args.amplitude, base.blending, base.description)
         jobs = [(c, base.with_seed(seed)) for c in curves for seed in args.seeds]
-        targets = [args.out / f"{c.name}_seed{s.seed}.{args.format}" for c, s in jobs]
+        # A preset's name is data ("../../x", "/abs"): one safe file name each, checked to stay in --out.
+        targets = [file_in(args.out, c.name, f"_seed{s.seed}.{args.format}", fallback="controls") for c, s in jobs]
         # Refused before any synthesis runs (write_usd checks again, but only after the work is done).
         if args.single is None:
             clash = next((t for t in targets if t.exists()), None)
             if clash is not None and not args.overwrite:
                 raise CourtsideError("exists; pass --overwrite to replace it", clash)
-            if len(set(targets)) != len(targets):
+            if len({str(t).casefold() for t in targets}) != len(targets):  # one file on macOS / Windows
                 raise CourtsideError("two takes would get the same file name (a preset or a seed is repeated)")
             args.out.mkdir(parents=True, exist_ok=True)
         elif args.single.exists() and not args.overwrite:
@@ -95,7 +97,7 @@ def run(args: argparse.Namespace) -> int:
                     bar.update(frame - done[0])
                     done[0] = frame
 
-                take = synthesize(bundle, c, args.seconds or c.duration, style, name=f"{c.name}_seed{style.seed}",
+                take = synthesize(bundle, c, args.seconds or c.duration, style, name=target.stem,
                                   progress=progress).take
                 bar.update(take.frames - done[0])
                 if args.single is None:

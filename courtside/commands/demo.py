@@ -13,6 +13,7 @@ into the output folder, which is printed. Every file is written to a temporary n
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 import time
 from pathlib import Path
@@ -47,6 +48,7 @@ def run(args: argparse.Namespace) -> int:
     from addon.core.bundle import load_bundle
     from addon.core.control_curves import load_control_preset
     from addon.core.errors import CourtsideError
+    from addon.core.names import file_in
     from addon.core.styles import get_style
 
     out = args.out or DEFAULT_OUT
@@ -58,7 +60,8 @@ def run(args: argparse.Namespace) -> int:
         if not 0 < seconds <= 600:
             return _fail("--seconds must be in (0, 600]")
         out.mkdir(parents=True, exist_ok=True)
-        paths = {kind: out / f"{curves.name}{suffix}" for kind, suffix in (
+        # The preset's name is data: one safe file name, checked to stay inside --out.
+        paths = {kind: file_in(out, curves.name, suffix, fallback="demo") for kind, suffix in (
             ("blend", ".blend"), ("usd", ".usda"), ("exr", ".exr"), ("sheet", "_contact_sheet.png"))}
         if args.no_render:
             del paths["sheet"]
@@ -73,12 +76,25 @@ def run(args: argparse.Namespace) -> int:
         return _fail(f"{exc.filename or out}: {exc.strerror or exc}")
 
 
+def machine_load() -> str:
+    """' (machine busy: load 3.1 on 2 cores)': the 1-minute load average beside a speed figure, since
+    other work on the machine slows the demo several times; '' where there is no load average."""
+    try:
+        load = os.getloadavg()[0]
+    except (AttributeError, OSError):  # Windows
+        return ""
+    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
+    state = "busy" if load >= 0.5 * cores else "mostly idle"
+    return f" (machine {state}: load {load:.1f} on {cores} core{'s' if cores != 1 else ''})"
+
+
 def _demo(args, bundle, curves, style, seconds: float, paths: dict) -> int:
     from addon.core.synthesis import synthesize
     from addon.exporters.exr_texture import write_bone_texture
     from addon.exporters.usd_skel import read_usd_world_positions, validate_usd, write_usd
 
     timings = {}
+    load = machine_load()  # before our own work adds to it
     started = time.perf_counter()
     synthesis = synthesize(bundle, curves, seconds, style, name=curves.name)
     take = synthesis.take
@@ -131,7 +147,7 @@ def _demo(args, bundle, curves, style, seconds: float, paths: dict) -> int:
     print(f"courtside demo: {take.name}, {take.frames} frames ({take.duration:.1f} s at {take.fps:g} fps), "
           f"style {style.name} (seed {style.seed}, amplitude {style.amplitude:g})")
     print(f"  synthesis {timings['synthesis']:.2f} s + bake {timings['bake']:.2f} s: {realtime:.0f}x faster than "
-          f"real time; {baked.keys:,} keys on '{baked.action.name}'")
+          f"real time{load}; {baked.keys:,} keys on '{baked.action.name}'")
     print(f"  USD read back within {usd_error_mm:.4f} mm, {len(usd_errors)} validation errors")
     for message in usd_errors[:5]:
         print(f"    {message}")
