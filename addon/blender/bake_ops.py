@@ -26,6 +26,7 @@ from ..core.clip import snap_fps
 from ..core.atomic import write_atomic_path
 from ..core.errors import CourtsideError
 from ..core.labels import values_from_segments
+from ..core.retime import common_rate
 from . import bake, clip_store, control_rig, live_ops, live_session, live_ui
 from .curves import clip_channels
 from .panels import SidebarPanel
@@ -114,6 +115,14 @@ def _report_bake(operator, result, what: str) -> None:
 def _active_armature(context):
     obj = context.active_object
     return obj if obj is not None and obj.type == 'ARMATURE' else None
+
+
+# The exporters are also a Python API (keyword `overwrite=True`); in the UI the same choice is a checkbox.
+OVERWRITE_HINT = "tick Overwrite in the export options (file browser side panel) to replace it"
+
+
+def _for_the_ui(error: CourtsideError) -> str:
+    return str(error).replace("pass overwrite=True to replace it", OVERWRITE_HINT)
 
 
 def _unexpected(operator, error: Exception) -> set:
@@ -430,7 +439,7 @@ def blender_usd_export(path: Path, overwrite: bool) -> None:
     if path.suffix.lower() not in (".usd", ".usda", ".usdc"):
         raise CourtsideError(f"a USD file must end in .usd, .usda or .usdc, not '{path.suffix}'", path)
     if path.exists() and not overwrite:
-        raise CourtsideError("the file exists; tick Overwrite to replace it", path)
+        raise CourtsideError(f"the file exists; {OVERWRITE_HINT}", path)
     if not path.parent.is_dir():
         raise CourtsideError("no such folder", path.parent)
     def export(temporary: Path) -> None:
@@ -462,6 +471,15 @@ class COURTSIDE_OT_export_usd(bpy.types.Operator, ExportHelper):
     up_axis: bpy.props.EnumProperty(name="Up Axis", default='Z', items=[
         ('Z', "Z Up", "Blender's axes"), ('Y', "Y Up", "Game engines' axes (-90 degrees about X)")])
     overwrite: bpy.props.BoolProperty(name="Overwrite", description="Replace the file when it exists")
+    # One USD stage has one time-code rate: a baked CMU clip (120 fps) beside live and synthesis takes
+    # (30 fps) is resampled here instead of refused.
+    rate: bpy.props.EnumProperty(
+        name="Frame Rate", default='SCENE',
+        description="When the takes have different frame rates, resample them to one (rotations slerp, "
+                    "translations and ball linear, contacts and labels nearest frame)",
+        items=[('SCENE', "Scene Rate", "The scene's frame rate (Output Properties)"),
+               ('LOWEST', "Lowest Take Rate", "The slowest take's rate: faster takes are downsampled"),
+               ('HIGHEST', "Highest Take Rate", "The fastest take's rate: slower takes get in-between frames")])
     use_blender_exporter: bpy.props.BoolProperty(
         name="Blender's USD Exporter",
         description="Export the whole scene (meshes, materials, armatures) with Blender's own USD exporter instead "
@@ -482,13 +500,16 @@ class COURTSIDE_OT_export_usd(bpy.types.Operator, ExportHelper):
                 return {'FINISHED'}
             from ..exporters.usd_skel import write_usd  # noqa: PLC0415 - loads pxr only when exporting
             takes = takes_to_export(context, _active_armature(context), self.take)
+            takes, resampled = common_rate(takes, _scene_fps(context.scene), mode=self.rate.lower())
             write_usd(path, takes, up_axis=self.up_axis, overwrite=self.overwrite)
         except CourtsideError as error:
-            self.report({'ERROR'}, str(error))
+            self.report({'ERROR'}, _for_the_ui(error))
             return {'CANCELLED'}
         except Exception as error:  # noqa: BLE001
             return _unexpected(self, error)
-        self.report({'INFO'}, f"Exported {len(takes)} take(s) ({', '.join(t.name for t in takes)}) to {path}")
+        done = "; ".join(resampled)
+        self.report({'INFO'}, f"Exported {len(takes)} take(s) ({', '.join(t.name for t in takes)}) at "
+                              f"{takes[0].fps:g} fps to {path}" + (f" ({done})" if done else ""))
         return {'FINISHED'}
 
 
@@ -518,7 +539,7 @@ class COURTSIDE_OT_export_exr(bpy.types.Operator, ExportHelper):
             take = takes[0]
             write_bone_texture(path, take, overwrite=self.overwrite, space=self.space)
         except CourtsideError as error:
-            self.report({'ERROR'}, str(error))
+            self.report({'ERROR'}, _for_the_ui(error))
             return {'CANCELLED'}
         except Exception as error:  # noqa: BLE001
             return _unexpected(self, error)
