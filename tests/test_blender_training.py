@@ -24,7 +24,7 @@ if str(REPO_ROOT) not in sys.path:
 
 import bpy  # noqa: E402
 
-from addon.blender import launcher, network_ui, prefs, train_ops  # noqa: E402
+from addon.blender import launcher, live_ui, network_ui, prefs, train_ops  # noqa: E402
 from addon.blender.training_session import (CANCELLED, FAILED, FINISHED, TrainingSession,  # noqa: E402
                                             checkpoint_info, error_line)
 from addon.core.bundle import METADATA_KEY, array_json, load_bundle, save_bundle  # noqa: E402
@@ -372,10 +372,32 @@ def draw(panel_class) -> dict:
     return layout.record
 
 
+def test_network_and_live_panels_agree_and_live_shows_no_step_time_before_a_run(monkeypatch, tmp_path):
+    assert network_ui.default_network_path() is not None  # the repository ships one
+    shipped = "Default network (shipped, loads when first used)"
+    network, live = draw(network_ui.COURTSIDE_PT_network), draw(live_ui.COURTSIDE_PT_live)
+    assert shipped in network["labels"] and f"Network: {shipped}" in live["labels"]
+    assert not any("No network" in line for line in network["labels"] + live["labels"])
+    assert "Step time: not run yet" in live["labels"]
+    assert not any("ms/step" in line for line in live["labels"])
+
+    monkeypatch.setattr(network_ui, "default_network_candidates", lambda: [tmp_path / "missing.npz"])
+    network, live = draw(network_ui.COURTSIDE_PT_network), draw(live_ui.COURTSIDE_PT_live)
+    assert "No network: load or train one" in network["labels"]
+    assert "Network: No network: load or train one" in live["labels"]
+
+    status = bpy.context.window_manager.courtside_live
+    status.ms_input, status.ms_network, status.ms_pose, status.ms_total = 0.25, 2.0, 0.5, 2.75
+    try:
+        assert "2.8 ms/step (input 0.2, network 2.0, pose 0.5)" in draw(live_ui.COURTSIDE_PT_live)["labels"]
+    finally:
+        status.ms_input = status.ms_network = status.ms_pose = status.ms_total = 0.0
+
+
 def test_network_panel_shows_the_network_training_settings_and_progress(staged_run, tmp_path, monkeypatch):
     monkeypatch.setattr(network_ui, "default_network_candidates", lambda: [staged_run.result()])
     record = draw(network_ui.COURTSIDE_PT_network)
-    assert "No network loaded" in record["labels"]
+    assert "Default network (shipped, loads when first used)" in record["labels"]
     assert [op for op, _ in record["operators"]] == ["courtside.load_network", "courtside.load_default_network"]
     assert bpy.ops.courtside.load_network(filepath=str(staged_run.result())) == {'FINISHED'}
     record = draw(network_ui.COURTSIDE_PT_network)

@@ -125,20 +125,22 @@ class COURTSIDE_OT_save_style_preset(bpy.types.Operator):
         return {'FINISHED'}
 
 
+def step_time_text(status) -> str:
+    """The last session's mean step time; before any step ran there is no number to show."""
+    if status.ms_total <= 0.0:
+        return "Step time: not run yet"
+    return (f"{status.ms_total:.1f} ms/step (input {status.ms_input:.1f}, network "
+            f"{status.ms_network:.1f}, pose {status.ms_pose:.1f})")
+
+
 class COURTSIDE_PT_live(SidebarPanel, bpy.types.Panel):
     bl_idname = "COURTSIDE_PT_live"
     bl_label = "Live"
 
     def draw(self, context):
         layout = self.layout
-        network = context.scene.courtside.network
-        if network.filepath or network.is_default:
-            layout.label(text=f"Network: {network.name}{' (default)' if network.is_default else ''}",
-                         icon='NETWORK_DRIVE')
-        elif network_ui.default_network_path() is not None:
-            layout.label(text="Network: the default one (loaded on start)", icon='NETWORK_DRIVE')
-        else:
-            layout.label(text="No network loaded", icon='ERROR')
+        text, icon = network_ui.network_status(context.scene)
+        layout.label(text=f"Network: {text}", icon=icon)
         armatures = [o for o in context.selected_objects if o.type == 'ARMATURE']
         if not armatures:
             layout.label(text="Select the armature(s) to drive", icon='INFO')
@@ -171,8 +173,7 @@ class COURTSIDE_PT_live(SidebarPanel, bpy.types.Panel):
         layout.operator("courtside.bake_recording", icon='ACTION')
         col = layout.column(align=True)
         col.enabled = False
-        col.label(text=f"{status.ms_total:.1f} ms/step (input {status.ms_input:.1f}, network "
-                       f"{status.ms_network:.1f}, pose {status.ms_pose:.1f})")
+        col.label(text=step_time_text(status))
         if status.recorded:
             col.label(text=f"{status.recorded} frames recorded")
         if status.status:

@@ -226,6 +226,17 @@ class COURTSIDE_OT_load_default_network(bpy.types.Operator):
 
 # -- the panel -----------------------------------------------------------------------------------------
 
+def network_status(scene) -> tuple[str, str]:
+    """(text, icon): the network live sessions and synthesis bakes of this scene use. One wording for
+    the Network and the Live panels: with nothing loaded, the shipped default is used when needed."""
+    network = scene.courtside.network
+    if network.filepath or network.is_default:
+        return (f"{network.name} (default)" if network.is_default else network.name), 'NETWORK_DRIVE'
+    if default_network_path() is not None:
+        return "Default network (shipped, loads when first used)", 'NETWORK_DRIVE'
+    return "No network: load or train one", 'ERROR'
+
+
 class COURTSIDE_PT_network(SidebarPanel, bpy.types.Panel):
     bl_idname = "COURTSIDE_PT_network"
     bl_label = "Network"
@@ -238,7 +249,8 @@ class COURTSIDE_PT_network(SidebarPanel, bpy.types.Panel):
         if default_network_path() is not None:
             col.operator(COURTSIDE_OT_load_default_network.bl_idname, icon='PRESET')
         if not network.filepath and not network.is_default:
-            layout.label(text="No network loaded", icon='INFO')
+            text, icon = network_status(context.scene)
+            layout.label(text=text, icon=icon)
             return
         box = layout.box()
         col = box.column(align=True)
