@@ -64,7 +64,8 @@ def test_folder_without_write_bits_is_refused_even_for_root(read_only_copy):
 
 def test_killed_writer_leaves_previous_sidecar_intact(tmp_path):
     path = tmp_path / "clip.courtside.json"
-    write_sidecar(path, {"labels": "previous"})
+    previous = {"edited": True, "segments": [{"label": "stand", "start": 0, "end": 9}]}
+    write_sidecar(path, {"labels": previous})
     # A writer that streams a large sidecar slowly; kill it while it is writing.
     script = textwrap.dedent(f"""
         import sys, time
@@ -81,7 +82,8 @@ def test_killed_writer_leaves_previous_sidecar_intact(tmp_path):
             print("writing", flush=True)
             return f
         sc.os.fdopen = slow_fdopen
-        sc.write_sidecar({str(path)!r}, {{"labels": "x" * 4_000_000}})
+        segments = [{{"label": "move", "start": i, "end": i}} for i in range(100_000)]
+        sc.write_sidecar({str(path)!r}, {{"labels": {{"edited": True, "segments": segments}}}})
     """)
     proc = subprocess.Popen([sys.executable, "-c", script], stdout=subprocess.PIPE, text=True)
     assert proc.stdout.readline().strip() == "writing"
@@ -89,5 +91,5 @@ def test_killed_writer_leaves_previous_sidecar_intact(tmp_path):
     proc.send_signal(signal.SIGKILL)
     proc.wait()
     assert proc.returncode == -signal.SIGKILL
-    assert json.loads(path.read_text())["labels"] == "previous"
-    assert read_sidecar(path)["labels"] == "previous"
+    assert json.loads(path.read_text())["labels"] == previous
+    assert read_sidecar(path)["labels"] == previous

@@ -13,10 +13,12 @@ import numpy as np
 from .ballsolve import BallSettings, BallSolution, solve_ball
 from .clip import Clip
 from .contacts import (CONTACT_BONES, BodyPoints, ContactSettings, apply_overrides, ball_contacts, body_points,
-                       foot_contacts, intervals)
+                       check_length, foot_contacts, intervals)
 from .errors import CourtsideError
 from .labels import LABELS, Segment, auto_labels, parse_segments, segments_from_values, values_from_segments
-from .phases import PhaseResult, fit_local_phases
+from .phases import PhaseResult, fit_local_phases, min_frames
+
+PHASE_RATE_HZ = 30.0  # the method's rate (lmp.md): phases of faster clips are fitted on every n-th frame
 
 
 @dataclass
@@ -63,16 +65,23 @@ def bone_speeds(points: BodyPoints, ball: np.ndarray | None, fps: float) -> np.n
 
 
 def analyze_clip(clip: Clip, sidecar: dict | None = None, contact_settings: ContactSettings | None = None,
-                 ball_settings: BallSettings | None = None) -> ClipAnalysis:
+                 ball_settings: BallSettings | None = None, progress=None) -> ClipAnalysis:
+    """`progress(stage)`, when given, is called as each stage starts (long clips take a while)."""
+    step = phase_step(clip.fps)
+    check_length(clip, max(min_frames(clip.fps), step * min_frames(clip.fps / step)))
+    report = progress or (lambda stage: None)
     sidecar = sidecar or {}
     stored = sidecar.get("contacts") or {}
-    contact_settings = contact_settings or ContactSettings.from_json(stored.get("settings"))
+    contact_settings = contact_settings or ContactSettings.from_json(stored.get("settings"), clip.source)
     ball_settings = ball_settings or BallSettings()
+    report("body points")
     points = body_points(clip, contact_settings)
     notes = []
+    report("ball")
     ball, solution = _ball_track(clip, points, ball_settings)
     if solution is not None:
         notes += [f"ball not solved over frames {s}-{e}" for s, e in solution.unsolved] + solution.notes
+    report("contacts")
     contacts = np.zeros((clip.frames, len(CONTACT_BONES)), dtype=bool)
     contacts[:, :2] = foot_contacts(points, clip.fps, contact_settings)
     if ball is not None:
@@ -82,16 +91,69 @@ def analyze_clip(clip: Clip, sidecar: dict | None = None, contact_settings: Cont
         filled = np.where(known[:, None], ball, 1e6)  # unknown ball: far away, no contact
         contacts[:, 2:] = ball_contacts(points, filled, contact_settings, clip.source) & known[:, None]
     contacts = apply_overrides(contacts, stored.get("overrides", []), clip.source)
+    report("labels")
     under = points.root if ball is None else np.where(np.isnan(ball), points.root, ball)
     values = auto_labels(points.root, ball, contacts[:, 2:4], clip.fps, points.floor_at(under))
     label_data = sidecar.get("labels") or {}
     edited = bool(label_data.get("edited"))
     segments = (parse_segments(label_data.get("segments", []), clip.frames, clip.source) if edited
                 else segments_from_values(values))
-    phases = fit_local_phases(contacts.astype(float), clip.fps, bone_speeds(points, ball, clip.fps),
-                              bone_names=CONTACT_BONES)
+    report("phases")
+    phases = fit_phases(contacts, clip.fps, bone_speeds(points, ball, clip.fps))
     notes += list(getattr(phases, "notes", []))
     return ClipAnalysis(clip, points, ball, solution, contacts, values, segments, edited, phases, notes)
+
+
+def phase_step(fps: float) -> int:
+    """Every how many frames the phases are fitted: ~30 Hz (120 fps -> 4, 60 -> 2, 30 -> 1)."""
+    return max(1, int(round(fps / PHASE_RATE_HZ)))
+
+
+def fit_phases(contacts: np.ndarray, fps: float, speeds: np.ndarray) -> PhaseResult:
+    """Local phases at ~30 Hz, mapped back to every frame of the clip.
+
+    The fit's windows and filters are in seconds, so fitting every n-th frame of a 120 fps clip
+    finds the same curves at an eighth of the cost and memory (docs/phases.md); the phase is then
+    interpolated along its unwrapped angle, the other per-frame values linearly.
+    """
+    step = phase_step(fps)
+    if step == 1:
+        return fit_local_phases(contacts.astype(float), fps, speeds, bone_names=CONTACT_BONES)
+    low = fit_local_phases(_pool(contacts.astype(float), step), fps / step, _pool(speeds, step),
+                           bone_names=CONTACT_BONES)
+    frames = len(contacts)
+    at = np.arange(frames) / step  # clip frame -> fractional low-rate frame
+    grid = np.arange(len(low.phase))
+
+    def lerp(values):
+        return np.stack([np.interp(at, grid, values[:, b]) for b in range(values.shape[1])], axis=1)
+
+    turns = np.unwrap(low.phase * 2 * np.pi, axis=0) / (2 * np.pi)
+    phase = np.mod(lerp(turns), 1.0)
+    amplitude = np.maximum(lerp(low.amplitude), 0.0)
+    angle = 2 * np.pi * phase
+    vectors = amplitude[..., None] * np.stack([np.sin(angle), np.cos(angle)], axis=-1)
+    return PhaseResult(phase=phase, amplitude=amplitude, frequency=lerp(low.frequency), vectors=vectors,
+                       filtered=lerp(low.filtered), window=lerp(low.window) * step, fit_rmse=low.fit_rmse,
+                       notes=list(low.notes),
+                       bone_names=list(low.bone_names), fps=fps, params=None)
+
+
+def _pool(values: np.ndarray, step: int) -> np.ndarray:
+    """Every step-th frame, each the maximum over the frames around it: a ball bounce of 2 frames at
+    120 fps would fall between picked frames; pooled it stays a contact."""
+    before = step // 2
+    padded = np.pad(values, [(before, step)] + [(0, 0)] * (values.ndim - 1), mode="edge")
+    picked = len(range(0, len(values), step))
+    out = padded[before::step][:picked].copy()
+    for k in range(-before, step - before):
+        np.maximum(out, padded[before + k::step][:picked], out=out)
+    return out
+
+
+def _finite_or_none(value: float, digits: int):
+    value = float(value)
+    return round(value, digits) if np.isfinite(value) else None
 
 
 def sidecar_with_analysis(sidecar: dict, analysis: ClipAnalysis, contact_settings: ContactSettings) -> dict:
@@ -116,10 +178,15 @@ def sidecar_with_analysis(sidecar: dict, analysis: ClipAnalysis, contact_setting
     out["labels"] = {"edited": analysis.labels_edited, "segments": [s.to_json() for s in analysis.segments]}
     ph = analysis.phases
     out["phases"] = {"bones": list(CONTACT_BONES),
-                     "mean_frequency_hz": [round(float(np.nanmedian(ph.frequency[:, b])), 4)
+                     "mean_frequency_hz": [_finite_or_none(_median(ph.frequency[:, b]), 4)
                                            for b in range(len(CONTACT_BONES))],
-                     "fit_rmse": [round(float(x), 5) for x in ph.fit_rmse]}
+                     "fit_rmse": [_finite_or_none(x, 5) for x in ph.fit_rmse]}
     return out
+
+
+def _median(values: np.ndarray) -> float:
+    finite = values[np.isfinite(values)]
+    return float(np.median(finite)) if len(finite) else float("nan")  # no warning for a never-fitted bone
 
 
 __all__ = ["ClipAnalysis", "analyze_clip", "sidecar_with_analysis", "bone_speeds", "LABELS"]

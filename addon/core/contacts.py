@@ -17,9 +17,11 @@ from .ball import BALL_RADIUS_M
 from .clip import Clip
 from .errors import CourtsideError
 from .roles import missing_roles
+from .skeleton import forward_kinematics
 
 CONTACT_BONES = ("left_foot", "right_foot", "left_hand", "right_hand", "ball")
 FLOOR_PERCENTILE = 2.0
+MIN_FRAMES = 2  # velocities need two frames; core.analysis asks for the phase fit's minimum
 
 
 @dataclass
@@ -39,8 +41,19 @@ class ContactSettings:
         return asdict(self)
 
     @classmethod
-    def from_json(cls, data: dict | None) -> "ContactSettings":
-        known = {k: float(v) for k, v in (data or {}).items() if k in cls.__dataclass_fields__}
+    def from_json(cls, data: dict | None, source=None) -> "ContactSettings":
+        """Thresholds from a sidecar or the command line; each a finite number in [0, 100], else an
+        error naming it (a NaN threshold would silently mean "never in contact")."""
+        if data is not None and not isinstance(data, dict):
+            raise CourtsideError(f"contact settings must be an object of thresholds, got {type(data).__name__}",
+                                 source)
+        known = {}
+        for k, v in (data or {}).items():
+            if k not in cls.__dataclass_fields__:
+                continue
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not 0.0 <= v <= 100.0:
+                raise CourtsideError(f"contact setting {k} must be a finite number from 0 to 100, got {v!r}", source)
+            known[k] = float(v)
         return cls(**known)
 
 
@@ -116,28 +129,53 @@ def _first_child_direction(clip: Clip, joint: int) -> np.ndarray:
     return parent_dir / max(np.linalg.norm(parent_dir), 1e-9)
 
 
+_FK_BLOCK = 16384  # frames per forward-kinematics step: memory bounded whatever the clip's length
+
+
+def _world_of(clip: Clip, joints: list[int]):
+    """(global rotations (F, K, 4), positions (F, K, 3)) of `joints` only, a block of frames at a time."""
+    parents = clip.skeleton.parents
+    g_rot = np.empty((clip.frames, len(joints), 4))
+    g_pos = np.empty((clip.frames, len(joints), 3))
+    for s in range(0, clip.frames, _FK_BLOCK):
+        e = min(s + _FK_BLOCK, clip.frames)
+        rot, pos = forward_kinematics(parents, clip.rotations[s:e], clip.translations[s:e])
+        g_rot[s:e], g_pos[s:e] = rot[:, joints], pos[:, joints]
+    return g_rot, g_pos
+
+
+def check_length(clip: Clip, need: int = MIN_FRAMES) -> None:
+    """A clip too short for velocities (np.gradient needs 2 frames) or the analysis windows: a named error."""
+    if clip.frames < need:
+        raise CourtsideError(f"clip is too short to analyse: {clip.frames} frame{'s' * (clip.frames != 1)} "
+                             f"({clip.frames / clip.fps:.3f} s at {clip.fps:g} fps); at least {need} are needed",
+                             clip.source)
+
+
 def body_points(clip: Clip, settings: ContactSettings = ContactSettings()) -> BodyPoints:
     missing = missing_roles(clip.roles)
     if missing:
         raise CourtsideError(f"bone roles missing: {', '.join(missing)} (set them in the clip's roles)",
                              clip.source)
-    g_rot, g_pos = clip.world()
+    check_length(clip)
     sk = clip.skeleton
+    toes = [sk.index(clip.roles.get(f"{side}_toe") or clip.roles[f"{side}_foot"]) for side in ("left", "right")]
+    hands = [sk.index(clip.roles[f"{side}_hand"]) for side in ("left", "right")]
+    hips = sk.index(clip.roles["hips"])
+    g_rot, g_pos = _world_of(clip, toes + hands + [hips])
     feet, palms = [], []
-    for side in ("left", "right"):
-        toe = clip.roles.get(f"{side}_toe") or clip.roles[f"{side}_foot"]
-        j = sk.index(toe)
+    for k, j in enumerate(toes):
         tail = sk.tails[j]
         if np.isnan(tail[0]):  # no End Site: the toe (or foot) joint itself
-            feet.append(g_pos[:, j])
+            feet.append(g_pos[:, k])
         else:
-            feet.append(g_pos[:, j] + quat.rotate(g_rot[:, j], tail))
-        h = sk.index(clip.roles[f"{side}_hand"])
-        palms.append(g_pos[:, h] + settings.hand_offset * quat.rotate(g_rot[:, h], _first_child_direction(clip, h)))
+            feet.append(g_pos[:, k] + quat.rotate(g_rot[:, k], tail))
+    for k, h in enumerate(hands, start=2):
+        palms.append(g_pos[:, k] + settings.hand_offset * quat.rotate(g_rot[:, k], _first_child_direction(clip, h)))
     feet = np.stack(feet, axis=1)
     palms = np.stack(palms, axis=1)
     return BodyPoints(feet=feet, palms=palms, palm_velocity=np.gradient(palms, axis=0) * clip.fps,
-                      root=g_pos[:, sk.index(clip.roles["hips"])], floor_plane=fit_floor(feet, clip.fps))
+                      root=g_pos[:, 4], floor_plane=fit_floor(feet, clip.fps))
 
 
 def foot_contacts(points: BodyPoints, fps: float, settings: ContactSettings = ContactSettings()) -> np.ndarray:

@@ -16,6 +16,8 @@ def read_json(path, what: str):
         raise CourtsideError(f"cannot read {what} ({exc.strerror or exc})", path) from None
     except json.JSONDecodeError as exc:
         raise CourtsideError(f"invalid JSON ({exc.msg})", path, exc.lineno) from None
+    except RecursionError:
+        raise CourtsideError(f"{what} is nested too deeply to be one", path) from None
     except UnicodeDecodeError:
         raise CourtsideError(f"{what} is not a UTF-8 text file", path) from None
 

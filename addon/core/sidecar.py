@@ -12,6 +12,7 @@ from pathlib import Path
 
 from .atomic import write_text_atomic
 from .errors import CourtsideError
+from .sidecar_schema import validate_sidecar
 
 FORMAT = "courtside-sidecar"
 VERSION = 1
@@ -37,10 +38,16 @@ def new_sidecar(mocap_path) -> dict:
             "source": {"file": Path(mocap_path).name, "sha1": file_digest(mocap_path)}}
 
 
+MAX_SIDECAR_BYTES = 256 << 20  # labels and contacts of hours of motion take a few MB
+
+
 def read_sidecar(path) -> dict | None:
-    """The sidecar's content, or None when there is none. A damaged one is an error, not ignored."""
+    """The sidecar's content, or None when there is none. A damaged or invalid one is an error
+    naming the file (and the field), never ignored or replaced; the file is left as it is."""
     path = Path(path)
     try:
+        if path.stat().st_size > MAX_SIDECAR_BYTES:
+            raise CourtsideError(f"sidecar is over {MAX_SIDECAR_BYTES >> 20} MB; not a Courtside sidecar?", path)
         text = path.read_text(encoding="utf-8")
     except FileNotFoundError:
         return None
@@ -50,14 +57,16 @@ def read_sidecar(path) -> dict | None:
         data = json.loads(text)
     except json.JSONDecodeError as exc:
         raise CourtsideError(f"sidecar is not valid JSON ({exc.msg})", path, exc.lineno) from None
+    except RecursionError:
+        raise CourtsideError("sidecar is not a Courtside sidecar (JSON nested too deeply)", path) from None
     if not isinstance(data, dict) or data.get("format") != FORMAT:
         raise CourtsideError(f"not a Courtside sidecar (no \"format\": \"{FORMAT}\")", path)
     version = data.get("version")
-    if not isinstance(version, int) or version < 1:
+    if not isinstance(version, int) or isinstance(version, bool) or version < 1:
         raise CourtsideError("sidecar has no valid version", path)
     if version > VERSION:
         raise CourtsideError(f"sidecar version {version} is newer than this Courtside ({VERSION}); update", path)
-    return data
+    return validate_sidecar(data, path)
 
 
 def write_sidecar(path, data: dict) -> None:
@@ -66,8 +75,12 @@ def write_sidecar(path, data: dict) -> None:
     if folder.is_dir() and not folder_is_writable(folder):
         raise CourtsideError(f"cannot write the sidecar: {folder} is a read-only folder (choose a sidecar "
                              "folder)", path)
-    data = {**data, "format": FORMAT, "version": VERSION}
-    write_text_atomic(path, json.dumps(data, indent=2, sort_keys=False) + "\n")
+    data = validate_sidecar({**data, "format": FORMAT, "version": VERSION}, path)
+    try:  # never NaN / Infinity (not JSON); validation names the field first, this is the last guard
+        text = json.dumps(data, indent=2, sort_keys=False, allow_nan=False)
+    except (ValueError, TypeError, RecursionError) as exc:
+        raise CourtsideError(f"sidecar content cannot be written as JSON ({exc})", path) from None
+    write_text_atomic(path, text + "\n")
 
 
 def folder_is_writable(folder) -> bool:
