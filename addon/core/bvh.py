@@ -339,9 +339,9 @@ def _read_motion(first: bytes, f, size: int, frames: int, channels: int, first_l
         data = carry + chunk if carry else chunk
         eof = not chunk or len(data) == 0
         if not eof:
-            cut = max(data.rfind(b"\n"), data.rfind(b"\r")) + 1
-            if cut == len(data) and data.endswith(b"\r"):  # maybe half of a CRLF: decide with the next chunk
-                cut -= 1
+            # A final CR may be half of a CRLF: that line waits for the next chunk.
+            stop = len(data) - 1 if data.endswith(b"\r") else len(data)
+            cut = max(data.rfind(b"\n", 0, stop), data.rfind(b"\r", 0, stop)) + 1
             if cut <= 0:
                 carry = data
                 if len(carry) > MAX_LINE_CHARS:
