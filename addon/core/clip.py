@@ -15,7 +15,7 @@ from .bvh import BVHFile, read_bvh
 from .errors import CourtsideError
 from .skeleton import Skeleton, forward_kinematics
 from .roles import detect_roles
-from .units import detect_unit_scale, standing_height, up_axis
+from .units import detect_unit_scale, leg_chains, standing_height, up_axis
 
 COMMON_FPS = (24.0, 25.0, 30.0, 48.0, 50.0, 60.0, 100.0, 120.0, 240.0)
 
@@ -40,7 +40,6 @@ class Clip:
     mirrored: bool = False
     ball: np.ndarray | None = None  # (F, 3) ball centre, NaN where unknown; None: no ball track
     ball_source: str = "none"  # "joint:<name>", "file:<path>", "object:<name>", "none"
-    standing_height_m: float | None = None  # measured on the T-pose frame when there is one
 
     @property
     def frames(self) -> int:
@@ -62,8 +61,9 @@ class Clip:
         return self.world()[1]
 
     def height(self) -> float:
-        """Standing height in metres: the calibration (T-pose) frame if there was one, else the rest pose."""
-        return self.standing_height_m or standing_height(self.skeleton, axis=2)
+        """Standing height in metres, from the rest offsets alone (legs straight): the same with or
+        without the T-pose frame."""
+        return standing_height(self.skeleton, axis=2, legs=leg_chains(self.roles))
 
     def with_frames(self, index, **changes) -> "Clip":
         ball = None if self.ball is None else self.ball[index]
@@ -121,7 +121,7 @@ def clip_from_bvh(bvh: BVHFile, unit_scale: float | None = None, name: str | Non
     roles = detect_roles(skeleton)
     axis = up_axis(skeleton, roles.get("head"), [roles.get("left_foot"), roles.get("right_foot")])
     if unit_scale is None:
-        height = standing_height(skeleton, axis)
+        height = standing_height(skeleton, axis, legs=leg_chains(roles))
         unit_scale, unit_name = detect_unit_scale(height)
         if unit_name == "auto":  # scaled to a typical height: refuse a skeleton of (nearly) no size
             check_unit_scale(unit_scale, f"the skeleton is {height:g} units tall; the unit scale that makes it "

@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .clip import Clip, pose_height
+from .clip import Clip
 
 ARM_LEVEL_MIN = 0.85  # horizontal share of the shoulder->hand vector (about 30 degrees)
 ARMS_OPPOSED_MAX = -0.8  # cosine between the two arms (pointing apart)
@@ -71,9 +71,8 @@ def detect_tpose(clip: Clip) -> int | None:
 
 
 def remove_frame(clip: Clip, frame: int) -> Clip:
-    """Drop the calibration frame, measuring the standing height on it first (legs straight)."""
-    height = pose_height(clip.skeleton, clip.rotations[frame], clip.translations[frame])
+    """Drop the calibration frame (the standing height comes from the rest offsets, `Clip.height`)."""
     # The first or last frame (the only candidates): a slice, so a long clip is not copied.
     keep = (slice(1, None) if frame == 0 else slice(0, -1) if frame == clip.frames - 1
             else np.delete(np.arange(clip.frames), frame))
-    return clip.with_frames(keep, tpose_frame=frame, standing_height_m=height)
+    return clip.with_frames(keep, tpose_frame=frame)
