@@ -40,6 +40,7 @@ See docs/runtime.md for the conventions, the settings and the measured numbers.
 """
 from __future__ import annotations
 
+import copy
 import functools
 import math
 from dataclasses import dataclass
@@ -54,6 +55,7 @@ from .bundle import Bundle, load_bundle
 from .errors import CourtsideError
 from .features import (BALL_CONTROL_RADIUS, BALL_KEYS, CONTROL_PER_KEY, FPS, FUTURE_KEYS, KEY_STEP, KEYS,
                        OPPONENT_RADIUS, PAST_KEYS, PHASE_KEYS, advance_phases)
+from .control_curves import CHANNELS
 from .control_mapping import TURN_RATE_MAX
 from .ik import apply_two_bone, matrix as _matrix, length as _norm, two_bone_ik
 from .labels import LABELS
@@ -119,6 +121,45 @@ def control_values(controls) -> np.ndarray:
         if value is not None:
             out[k] = float(value)
     return out
+
+
+# Every channel's range (`core.control_curves.CHANNELS`), in CONTROL_CHANNELS order.
+_LOW = np.array([CHANNELS[name][0] for name in CONTROL_CHANNELS])
+_HIGH = np.array([CHANNELS[name][1] for name in CONTROL_CHANNELS])
+MAX_TURN_DELTA = math.pi  # rad in one step (a pad's mapper gives at most 2 pi rad/s x dt)
+MAX_STEP_S = 1.0  # one `step` advances at most 30 frames: a stalled caller does not spiral (nor 1e308 hang)
+
+
+def sanitise_controls(values: np.ndarray) -> np.ndarray:
+    """(N, 12) control values made safe for the network: NaN is the channel's neutral value, and
+    every value is clamped to its channel's range (so +-inf and 1e308 are full scale). Values that
+    are in range come back unchanged, bit for bit."""
+    v = np.asarray(values, dtype=float)
+    return np.where(np.isnan(v), _NEUTRAL, np.clip(v, _LOW, _HIGH))
+
+
+def _safe_turn_delta(delta):
+    """A per-step turn as given, clamped to a half turn; a non-finite one is ignored (None: the
+    turn rate channel is used)."""
+    if delta is None or not math.isfinite(delta):
+        return None
+    return min(max(delta, -MAX_TURN_DELTA), MAX_TURN_DELTA)
+
+
+def _safe_dt(dt) -> float:
+    dt = float(dt)
+    return min(dt, MAX_STEP_S) if math.isfinite(dt) and dt > 0.0 else 0.0
+
+
+# The per-character state (each array's first axis is the character): what `Controller` checks for
+# non-finite values after every network frame and restores row by row when it finds one.
+_STATE = ("root_pos", "root_yaw", "heading", "spin_offset", "spin_goal", "spin_speed", "spin_weight",
+          "spin_velocity", "pivot_side", "_spin_step", "_heading_step", "_pivot_weight", "steal_weight",
+          "steal_side", "steal_block", "pending_turn", "traj", "ball_hist", "ball_vel_hist", "contact_hist",
+          "phase_hist", "phase_future", "posture", "local_rot", "ball_free", "ball_pos", "ball_vel",
+          "since_release", "shoot_time", "contacts", "actions", "lock_pos", "lock_weight", "locked",
+          "unlocked_s", "root_translation", "g_rot", "g_pos")
+_SHARED_STATE = ("owner", "_handover_left", "_handover_offset")  # one shared ball's: not per character
 
 
 # -- the numpy network ------------------------------------------------------------------------------
@@ -381,6 +422,7 @@ class StepResult:
     frame: int  # network frames run so far
     has_ball: bool = False  # this character controls the ball (its own, or the shared one)
     owner: int | None = None  # who controls the ball: the shared ball's owner (None: free); alone: self or None
+    recoveries: int = 0  # network frames after which this character's non-finite state was restored
 
 
 # -- skeletons ------------------------------------------------------------------------------------------
@@ -644,6 +686,8 @@ class Controller:
         pos[:, 2] = s.floor
         self.root_pos = pos
         self.root_yaw = np.zeros(n) if yaws is None else np.broadcast_to(np.asarray(yaws, dtype=float), (n,)).copy()
+        if not (np.isfinite(pos).all() and np.isfinite(self.root_yaw).all()):
+            raise CourtsideError("the characters' start positions and facings must be finite numbers")
         self.heading = self.root_yaw.copy()
         self.spin_offset = np.zeros(n)
         self.spin_goal = np.zeros(n)
@@ -699,6 +743,13 @@ class Controller:
         self.locked[:] = False
         self.lock_weight[:] = 0.0
         self.frame = 0
+        self._start_state = self._capture()
+        if not np.isfinite(self._start_state[0]).all():
+            raise CourtsideError("the network gives non-finite values from its start pose (a corrupt or "
+                                 "overflowing network)", self.bundle.path)
+        self.recoveries = np.zeros(n, dtype=int)  # network frames a character's state was restored after
+        self._recovering = np.zeros(n, dtype=bool)
+        self._last_finite = self._start_state
 
     def _neutral_inputs(self, x):
         """The mean input, made a consistent standing-still state: no root motion, facing ahead."""
@@ -816,22 +867,70 @@ class Controller:
         else:
             values = np.broadcast_to(control_values(controls), (self.n, len(CONTROL_CHANNELS)))
             deltas = [turn_delta(controls)] * self.n
+        # The boundary: whatever came in (a pad, a curve, a script), the network sees values in range.
+        values = sanitise_controls(values)
+        deltas = [_safe_turn_delta(d) for d in deltas]
+        dt = _safe_dt(dt)
         # A turn given in radians for this step (a live pad) is applied over this step's frames, and
         # its rate drives the target trajectory; otherwise `turn` is a rate.
         given = np.array([d is not None for d in deltas])
         if given.any():
-            values = np.array(values)
             self.pending_turn += np.array([d or 0.0 for d in deltas])
-            rate = np.array([d or 0.0 for d in deltas]) / max(float(dt), 1e-6)
-            values[given, 2] = rate[given] / self.settings.turn_rate
-        self._accumulator += float(dt)
+            rate = np.array([d or 0.0 for d in deltas]) / max(dt, 1e-6)
+            turn_rate = max(self.settings.turn_rate, 1e-9)
+            limit = 2.0 * max(1.0, TURN_RATE_MAX / turn_rate)  # twice the fastest a mapper asks for
+            values[given, 2] = np.clip(rate[given] / turn_rate, -limit, limit)
+        self._accumulator += dt
         ticks = int(math.floor(self._accumulator * FPS + 1e-6))
         self._accumulator -= ticks / FPS
         for k in range(ticks):
             share = np.where(given, self.pending_turn / (ticks - k), np.nan)
             self.pending_turn = np.where(given, self.pending_turn - share, self.pending_turn)
             self._tick(values, share)
+            self._recover()
         return self.results()
+
+    # ---- recovery from a non-finite state ----
+    def _capture(self) -> tuple:
+        """The whole state as one (N, values) float array (one copy per frame: cheap), plus a shared
+        ball's owner and hand-over."""
+        packed = np.concatenate([getattr(self, name).reshape(self.n, -1) for name in _STATE], axis=1, dtype=float)
+        shared = tuple(copy.copy(getattr(self, name)) for name in _SHARED_STATE) if self.shared_ball else None
+        return packed, shared
+
+    def _restore(self, state: tuple, rows: np.ndarray) -> None:
+        packed, shared = state
+        start = 0
+        for name in _STATE:
+            current = np.array(getattr(self, name))  # a fresh array: never one a snapshot shares
+            width = current.size // self.n
+            current[rows] = packed[rows, start:start + width].reshape((len(rows),) + current.shape[1:])
+            setattr(self, name, current)
+            start += width
+        if shared is not None:
+            for name, value in zip(_SHARED_STATE, shared):
+                setattr(self, name, copy.copy(value))
+
+    def _recover(self) -> None:
+        """After a network frame: a character whose state holds NaN or inf (the network's output
+        overflowed, or a caller wrote into the state) gets its last finite state back; when it goes
+        non-finite again straight after, its start pose (as `reset` left it). Each is counted in
+        `recoveries`. With a shared ball the characters share its state, so all of them go back."""
+        state = self._capture()
+        bad = ~np.isfinite(state[0]).all(axis=1)
+        if bad.any():
+            rows = np.arange(self.n) if self.shared_ball else np.flatnonzero(bad)
+            again = rows[self._recovering[rows]]
+            self._restore(self._last_finite, rows)
+            if len(again):
+                self._restore(self._start_state, again)
+            self.recoveries[bad] += 1
+            self._recovering[:] = False
+            self._recovering[rows] = True
+            state = self._capture()
+        else:
+            self._recovering[:] = False
+        self._last_finite = state
 
     def _tick(self, values: np.ndarray, heading_step=None):
         self._blend_target(values, heading_step)
@@ -1477,7 +1576,8 @@ class Controller:
                 actions=self.actions[i].copy(), root=self.root_pos[i].copy(), facing=facing[i].copy(),
                 trajectory=self.traj[i, KEY_SAMPLES, 0:2].copy(), velocity=self.traj[i, NOW, 4:6].copy(),
                 feet=feet[i], frame=self.frame, has_ball=bool(has_ball[i]),
-                owner=self.owner if self.shared_ball else (i if has_ball[i] else None)))
+                owner=self.owner if self.shared_ball else (i if has_ball[i] else None),
+                recoveries=int(self.recoveries[i])))
         return out
 
 
