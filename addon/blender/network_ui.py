@@ -49,7 +49,7 @@ def load_network(path, expect_skeleton=None) -> Bundle:
     key = os.path.realpath(path)
     try:
         stamp = _file_key(path)
-    except OSError:
+    except (OSError, ValueError):  # (ValueError: a path the system cannot name, e.g. with a NUL)
         _cache.pop(key, None)
         return load_bundle(path, expect_skeleton)  # raises the bundle's own "no such model bundle"
     cached = _cache.get(key)
@@ -102,36 +102,47 @@ def bundle_clips(bundle: Bundle) -> list[str] | None:
     return None
 
 
-def store_network(network, bundle: Bundle, *, is_default: bool = False, clips=None) -> None:
-    """Name the loaded network on the scene settings (`scene.courtside.network`)."""
+def network_fields(bundle: Bundle, *, is_default: bool = False, clips=None) -> dict:
+    """What `scene.courtside.network` shows of a bundle, worked out in full before anything is set."""
     layout = bundle.layout
     meta = bundle.metadata
     sizes = (meta.get("network") or {}).get("hidden") or [w.shape[2] for w, _ in bundle.layers("motion")[:-1]]
     clips = list(clips) if clips is not None else bundle_clips(bundle)
-    network.filepath = str(bundle.path)
-    network.name = bundle.path.name
-    network.is_default = is_default
-    network.experts = bundle.experts
-    network.hidden = " x ".join(str(s) for s in sizes)
-    network.inputs = layout.input_size
-    network.outputs = layout.output_size
-    network.gating_inputs = layout.gating_size
-    network.bones = len(bundle.skeleton_names)
-    network.clips = ", ".join(clips) if clips else ""
     dataset = meta.get("dataset") or {}
-    network.dataset_hash = str(dataset.get("hash") or "")
-    network.dataset_rows = int(dataset.get("rows") or 0)
     try:
-        network.size_mb = bundle.path.stat().st_size / 2 ** 20
+        size_mb = bundle.path.stat().st_size / 2 ** 20
     except OSError:
-        network.size_mb = 0.0
-    network.dtype = bundle.stored_dtype
-    network.has_control_model = bundle.has_control_model
+        size_mb = 0.0
+    return dict(
+        filepath=str(bundle.path), name=bundle.path.name, is_default=is_default, experts=bundle.experts,
+        hidden=" x ".join(str(s) for s in sizes), inputs=layout.input_size, outputs=layout.output_size,
+        gating_inputs=layout.gating_size, bones=len(bundle.skeleton_names),
+        clips=", ".join(clips) if clips else "", dataset_hash=str(dataset.get("hash") or ""),
+        dataset_rows=int(dataset.get("rows") or 0), size_mb=size_mb, dtype=bundle.stored_dtype,
+        has_control_model=bundle.has_control_model)
+
+
+def store_network(network, bundle: Bundle, *, is_default: bool = False, clips=None) -> None:
+    """Name the loaded network on the scene settings (`scene.courtside.network`): every field or,
+    when one cannot be set, none (the previous network stays named whole)."""
+    try:
+        fields = network_fields(bundle, is_default=is_default, clips=clips)
+    except (TypeError, ValueError, AttributeError) as exc:  # (a bundle made in memory, not by load_bundle)
+        raise CourtsideError(f"the network's metadata cannot be shown on the scene ({exc})", bundle.path) from None
+    before = {key: getattr(network, key) for key in fields}
+    try:
+        for key, value in fields.items():
+            setattr(network, key, value)
+    except (TypeError, ValueError, OverflowError) as exc:
+        for key, value in before.items():
+            setattr(network, key, value)
+        raise CourtsideError(f"the network cannot be shown on the scene ({exc})", bundle.path) from None
 
 
 def load_into_scene(context, path, *, is_default: bool = False, clips=None) -> Bundle:
     """Load and check `path` for the active character, then name it on the scene. On any error the
-    scene's network is left as it was."""
+    scene's network is left as it was: the whole bundle is read and checked (`core.bundle`) before
+    any field is set."""
     bundle = load_network(bpy.path.abspath(str(path)), expect_skeleton=character_skeleton(context))
     store_network(context.scene.courtside.network, bundle, is_default=is_default, clips=clips)
     return bundle
