@@ -411,6 +411,82 @@ def test_full_disk_while_checkpointing_keeps_the_last_good_checkpoint(tmp_path, 
     assert done["epoch"] == 3 and done["step"] == 3 * (429 // 32)
 
 
+# -- a damaged newest checkpoint -------------------------------------------------------------------------------
+
+def _weights(state):
+    return {f"{part}.{k}": v for part in ("model", "autoencoder", "discriminator") for k, v in state[part].items()}
+
+
+def test_every_checkpoint_keeps_the_one_before(tmp_path):
+    make_dataset(tmp_path / "d.npz")
+    train(tiny(tmp_path / "d.npz", tmp_path / "run", epochs=2, control_epochs=1))
+    run = tmp_path / "run"
+    assert load_checkpoint(run / "checkpoint.pt")["epoch"] == 3
+    assert load_checkpoint(run / "checkpoint.previous.pt")["epoch"] == 2
+    assert sorted(p.name for p in run.iterdir() if p.name.startswith(".")) == []
+
+
+@pytest.mark.parametrize("damage", ["truncated", "zeros", "missing"])
+def test_a_damaged_newest_checkpoint_falls_back_to_the_previous_one_and_says_so(tmp_path, capsys, damage):
+    make_dataset(tmp_path / "d.npz")
+    whole = train(tiny(tmp_path / "d.npz", tmp_path / "whole", epochs=2, control_epochs=1))
+    config = tiny(tmp_path / "d.npz", tmp_path / "run", epochs=2, control_epochs=1)
+    train(config)
+    newest = tmp_path / "run" / "checkpoint.pt"
+    if damage == "truncated":
+        newest.write_bytes(newest.read_bytes()[: newest.stat().st_size // 2])
+    elif damage == "zeros":
+        newest.write_bytes(b"\0" * newest.stat().st_size)
+    else:
+        newest.unlink()
+    damaged = None if damage == "missing" else newest.read_bytes()
+    capsys.readouterr()
+    resumed = train(config, resume=True)
+    err = capsys.readouterr().err
+    assert "resuming from the previous checkpoint" in err and "checkpoint.previous.pt" in err
+    assert "after epoch 2" in err
+    if damage != "missing":
+        assert "not a readable checkpoint" in err and "moved it to checkpoint.corrupt.pt" in err
+        assert (tmp_path / "run" / "checkpoint.corrupt.pt").read_bytes() == damaged  # kept for a look
+    # the epoch lost with the damaged file is trained again, to the same numbers
+    assert resumed["step"] == whole["step"] and resumed["losses"] == whole["losses"]
+    a, b = load_checkpoint(tmp_path / "whole" / "checkpoint.pt"), load_checkpoint(newest)
+    assert all(torch.equal(t, _weights(b)[k]) for k, t in _weights(a).items())
+    assert load_checkpoint(tmp_path / "run" / "checkpoint.previous.pt")["epoch"] == 2  # a good fallback again
+
+
+def test_both_checkpoints_damaged_is_one_clear_error(tmp_path):
+    make_dataset(tmp_path / "d.npz")
+    config = tiny(tmp_path / "d.npz", tmp_path / "run", epochs=2, control_epochs=0)
+    train(config)
+    for name in ("checkpoint.pt", "checkpoint.previous.pt"):
+        (tmp_path / "run" / name).write_bytes(b"junk")
+    with pytest.raises(CourtsideError, match="not a readable checkpoint.*previous checkpoint .* is not usable either"):
+        train(config, resume=True)
+    assert (tmp_path / "run" / "checkpoint.pt").read_bytes() == b"junk"  # nothing moved when nothing can be used
+
+
+class _Payload:
+    def __init__(self, marker):
+        self.marker = marker
+
+    def __reduce__(self):
+        return (Path.touch, (Path(self.marker),))
+
+
+def test_a_pickled_fallback_checkpoint_never_executes(tmp_path):
+    make_dataset(tmp_path / "d.npz")
+    config = tiny(tmp_path / "d.npz", tmp_path / "run", epochs=2, control_epochs=0)
+    train(config)
+    marker = tmp_path / "executed"
+    torch.save({"format": "courtside-checkpoint", "version": 1, "x": _Payload(marker)},
+               tmp_path / "run" / "checkpoint.previous.pt")
+    (tmp_path / "run" / "checkpoint.pt").write_bytes(b"junk")
+    with pytest.raises(CourtsideError, match="is not usable either"):
+        train(config, resume=True)
+    assert not marker.exists()
+
+
 def test_existing_run_needs_resume_and_same_settings(tmp_path):
     make_dataset(tmp_path / "d.npz")
     train(tiny(tmp_path / "d.npz", tmp_path / "run", epochs=1, control_epochs=0))

@@ -5,19 +5,22 @@
 
 One run is `epochs` motion epochs followed by `control_epochs` control-model epochs. After every
 epoch the whole state (models, optimisers, schedulers, RNG, epoch, step, history) is written
-atomically to `<out>/checkpoint.pt`; `--resume` continues from it. Every random draw of an epoch
-comes from seeds derived from (seed, epoch, rank), so a run killed at any moment and resumed ends
-with the same steps and, on CPU, the same weights as a run that was never interrupted. The global
-batch is split over the processes in the order DistributedSampler gives, so N processes see the
-same batches as one. At the end rank 0 exports the bundle `<out>/model.npz`. With `--progress-json`
-rank 0 also prints one JSON object per line (`JsonProgress`: start, step, epoch, done, error) for
-the Blender add-on, instead of the progress bars.
+atomically to `<out>/checkpoint.pt`, the one before kept as `checkpoint.previous.pt`; `--resume`
+continues from the newest, or from the previous one (saying so) when the newest is unreadable.
+Every random draw of an epoch comes from seeds derived from (seed, epoch, rank), so a run killed at
+any moment and resumed ends with the same steps and, on CPU, the same weights as a run that was
+never interrupted. The global batch is split over the processes in the order DistributedSampler
+gives, so N processes see the same batches as one. At the end rank 0 exports the bundle
+`<out>/model.npz`. With `--progress-json` rank 0 also prints one JSON object per line
+(`JsonProgress`: start, step, epoch, done, error, warning) for the Blender add-on, instead of the
+progress bars.
 """
 from __future__ import annotations
 
 import json
 import math
 import os
+import shutil
 import sys
 import time
 from dataclasses import dataclass
@@ -165,9 +168,19 @@ def steps_per_epoch(count: int, global_batch: int) -> int:
 
 # -- checkpoints -------------------------------------------------------------------------------------------
 
+def previous_checkpoint(path) -> Path:
+    """The checkpoint before `path`'s newest, kept as a fallback: `checkpoint.previous.pt`."""
+    path = Path(path)
+    return path.with_name(f"{path.stem}.previous{path.suffix}")
+
+
 def save_checkpoint(path, state: dict) -> None:
-    """Atomic: a kill or a full disk at any moment leaves the previous checkpoint intact."""
+    """Atomic: a kill or a full disk at any moment leaves the previous checkpoint intact. The one
+    being replaced is kept as `previous_checkpoint(path)`, the fallback when the newest is unreadable."""
+    path = Path(path)
     try:
+        if path.is_file():
+            _keep_previous(path, previous_checkpoint(path))
         write_atomic(path, lambda f: torch.save(state, f))
     except CourtsideError as exc:
         cause = exc.__cause__
@@ -176,7 +189,27 @@ def save_checkpoint(path, state: dict) -> None:
                              "and `--resume` continues from it", path) from exc
 
 
+def _keep_previous(path: Path, previous: Path) -> None:
+    """`previous` becomes the current `path` without copying: a hard link under a temporary name
+    (its name is one `core.atomic` recognises, so a kill here leaves nothing it will not clean up),
+    renamed over `previous`. Where the filesystem has no hard links, an atomic copy."""
+    link = previous.with_name(f".{previous.name}.{os.getpid()}-prevlink.tmp")
+    try:
+        link.unlink(missing_ok=True)
+        os.link(path, link)
+        os.replace(link, previous)
+        return
+    except OSError:
+        try:
+            link.unlink(missing_ok=True)
+        except OSError:
+            pass
+    with open(path, "rb") as source:
+        write_atomic(previous, lambda f: shutil.copyfileobj(source, f, 1 << 20))
+
+
 def load_checkpoint(path) -> dict:
+    """The checkpoint at `path`; never runs pickled code (`weights_only`: tensors and plain data only)."""
     try:
         state = torch.load(path, map_location="cpu", weights_only=True)
     except Exception as exc:  # torch raises many types for a damaged file
@@ -186,6 +219,38 @@ def load_checkpoint(path) -> dict:
     if state.get("version") != CHECKPOINT_VERSION:
         raise CourtsideError(f"checkpoint version {state.get('version')} is not supported", path)
     return state
+
+
+def load_latest_checkpoint(path) -> tuple[dict, str | None]:
+    """(state, note) from the newest readable checkpoint: `path`, or, when that one is missing or
+    damaged, the previous one; `note` says which was used and why (None when the newest was fine).
+    A damaged newest checkpoint is moved aside to `checkpoint.corrupt.pt` (kept for a look, and so
+    the next save does not turn it into the fallback). Neither readable: the newest one's error."""
+    path = Path(path)
+    previous = previous_checkpoint(path)
+    if not path.is_file() and previous.is_file():
+        state = load_checkpoint(previous)
+        return state, (f"{path} is missing; resuming from the previous checkpoint {previous} "
+                       f"(after epoch {state.get('epoch')})")
+    try:
+        return load_checkpoint(path), None
+    except CourtsideError as newest:
+        if not previous.is_file():
+            raise CourtsideError(f"{newest.problem}; there is no previous checkpoint to fall back to "
+                                 "(start a new run in another --out)", path) from None
+        try:
+            state = load_checkpoint(previous)
+        except CourtsideError as older:
+            raise CourtsideError(f"{newest.problem}, and the previous checkpoint {previous} is not usable either "
+                                 f"({older.problem})", path) from None
+        corrupt = path.with_name(f"{path.stem}.corrupt{path.suffix}")
+        try:
+            os.replace(path, corrupt)
+            moved = f"moved it to {corrupt.name} and "
+        except OSError:
+            moved = ""
+        return state, (f"{path}: {newest.problem}; {moved}resuming from the previous checkpoint {previous} "
+                       f"(after epoch {state.get('epoch')}), so that epoch is trained again")
 
 
 # -- one epoch of each model -------------------------------------------------------------------------------
@@ -458,7 +523,7 @@ def _train(config: TrainConfig, resume: bool) -> dict:
 
 
 def _resume_state(ctx, config, checkpoint_path: Path, data: Dataset, resume: bool) -> dict | None:
-    exists = checkpoint_path.is_file()
+    exists = checkpoint_path.is_file() or previous_checkpoint(checkpoint_path).is_file()
     if exists and not resume:
         raise CourtsideError("the run folder already holds a checkpoint: resume it (--resume) or choose another "
                              "--out", checkpoint_path)
@@ -466,7 +531,20 @@ def _resume_state(ctx, config, checkpoint_path: Path, data: Dataset, resume: boo
         if resume and ctx.main:
             print(f"no checkpoint in {checkpoint_path.parent}: starting a new run", flush=True)
         return None
-    state = load_checkpoint(checkpoint_path)
+    if ctx.distributed:  # rank 0 alone decides (and may move a damaged file); the others read what it chose
+        note = None
+        if ctx.main:
+            _, note = load_latest_checkpoint(checkpoint_path)
+        dist.barrier()
+        state, _ = load_latest_checkpoint(checkpoint_path)
+    else:
+        state, note = load_latest_checkpoint(checkpoint_path)
+    if note and ctx.main:
+        print(f"warning: {note}", file=sys.stderr, flush=True)
+        if config.progress_json:
+            emit_json("warning", message=note)
+        else:
+            print(f"warning: {note}", flush=True)
     saved = TrainConfig.from_json(state["config"])
     if saved.architecture() != config.architecture():
         diff = {k: (v, config.architecture()[k]) for k, v in saved.architecture().items()

@@ -276,7 +276,7 @@ class TrainingSession:
 
     def discard_checkpoint(self) -> None:
         """Start over: remove the checkpoint and what belongs to it (the dataset is kept for reuse)."""
-        for name in (CHECKPOINT, "history.json", "config.json"):
+        for name in (CHECKPOINT, "checkpoint.previous.pt", "checkpoint.corrupt.pt", "history.json", "config.json"):
             try:
                 (self.run_dir / name).unlink(missing_ok=True)
             except OSError as exc:
