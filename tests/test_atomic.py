@@ -237,6 +237,7 @@ def test_a_live_writers_temporary_file_is_never_removed(tmp_path, kind, name):
 def test_old_style_temporary_files_are_removed_once_stale(tmp_path):
     target = tmp_path / "a.usda"
     stale = [tmp_path / ".a.usda.k2j4h5g6.tmp", tmp_path / ".a.tmpk2j4h5g6.usda", tmp_path / ".a.tmpk2j4h5g6.usda1"]
+    stale.append(tmp_path / ".a.usda.99999999999999999999-abcdefgh.tmp")  # a pid no process can have
     fresh = tmp_path / ".a.usda.zzzzzzzz.tmp"
     for p in [*stale, fresh]:
         p.write_bytes(b"x")

@@ -146,16 +146,17 @@ def remove_stale_temporaries(path) -> list[Path]:
         suffixes = (suffix, f"{suffix}1") if keep_extension else (suffix,)
         for entry in entries:
             name = entry.name
-            end = next((s for s in suffixes if name.endswith(s) and len(name) > len(prefix) + len(s)), None)
-            if end is None or not name.startswith(prefix):
+            middles = [name[len(prefix):len(name) - len(s)] for s in suffixes
+                       if name.startswith(prefix) and name.endswith(s) and len(name) > len(prefix) + len(s)]
+            middle = next((m for m in middles if _WITH_PID.fullmatch(m) or _WITHOUT_PID.fullmatch(m)), None)
+            if middle is None:
                 continue
-            middle = name[len(prefix):len(name) - len(end)]
             with_pid = _WITH_PID.fullmatch(middle)
             try:
                 if with_pid:
                     if _process_alive(int(with_pid.group(1))):
                         continue
-                elif not _WITHOUT_PID.fullmatch(middle) or now - entry.stat().st_mtime < STALE_SECONDS:
+                elif now - entry.stat().st_mtime < STALE_SECONDS:
                     continue
                 if entry.is_file(follow_symlinks=False):
                     os.unlink(entry.path)
@@ -175,7 +176,7 @@ def _process_alive(pid: int) -> bool:
         return _windows_process_alive(pid)
     try:
         os.kill(pid, 0)
-    except ProcessLookupError:
+    except (ProcessLookupError, OverflowError):  # no such process (or no such pid at all)
         return False
     except OSError:  # EPERM: alive, another user's
         return True
