@@ -7,16 +7,20 @@ character moves exactly like the 31-bone one). An armature is made for exactly t
 `convert.new_armature`.
 
  1. ours: `bake.bake_take(scene, armature, take, frame_start=1)` (pose basis in numpy, keys with
-    foreach_set, Action + NLA strip), timed over several runs (the first bake, then re-bakes that
-    replace the keys);
+    foreach_set, Action + NLA strip), warm, the best of several re-bakes (that replace the keys);
  2. Blender: the same motion playing from that Action (active, NLA off), baked by
     `bpy.ops.nla.bake(frame_start=1, frame_end=1800, bake_types={'POSE'}, visual_keying=True,
     only_selected=False, channel_types={'LOCATION', 'ROTATION'})` into a new Action, in the same run;
  3. the keys of both Actions compared on every F-curve they share (same data path and index), at every
     frame; quaternions up to sign (q and -q are one rotation; nla.bake starts on its own hemisphere).
 
-Run: python benchmarks/bench_bake.py [--frames 1800] [--repeat 5]
-Prints the numbers; exits 1 when the ratio is below 10 or a key differs by more than 1e-5.
+Both sides warm and best-of: nla.bake runs once untimed first (its first call pays for caches),
+then the best of --repeat-blender runs; ours the best of --repeat after a first bake. Keys per second
+besides wall time. Idle, then under --load busy-loop processes the benchmark starts itself
+(benchmarks/cpu_load.py); the ratio always against nla.bake timed in the same condition.
+
+Run: python benchmarks/bench_bake.py [--frames 1800] [--repeat 5] [--repeat-blender 3] [--load 2]
+Prints the numbers; exits 1 when the idle ratio is below 10 or a key differs by more than 1e-5.
 """
 from __future__ import annotations
 
@@ -38,6 +42,9 @@ from addon.blender.curves import clip_channels  # noqa: E402
 from addon.core.library import load_clip  # noqa: E402
 from addon.core.skeleton import Skeleton, forward_kinematics, local_from_world  # noqa: E402
 from addon.core.take import Take  # noqa: E402
+
+sys.path.insert(0, str(REPO / "benchmarks"))
+from cpu_load import conditions, cpu_load, machine_load  # noqa: E402
 
 CMU = REPO.parent / "shared" / "data" / "cmu"
 DROPPED = ("LThumb", "RThumb", "LeftHandIndex1", "RightHandIndex1", "Neck1")
@@ -120,10 +127,23 @@ def max_key_difference(ours: dict, theirs: dict) -> tuple[float, int, str]:
     return worst, compared, where, max(norms, default=0.0)
 
 
+def best_of(fn, repeat: int) -> tuple[float, float]:
+    """(best, first) seconds of `repeat` calls of `fn`."""
+    times = []
+    for _ in range(max(repeat, 1)):
+        started = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - started)
+    return min(times), times[0]
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--frames", type=int, default=1800)
     parser.add_argument("--repeat", type=int, default=5, help="timed runs of our bake (the best is reported)")
+    parser.add_argument("--repeat-blender", type=int, default=3,
+                        help="timed runs of nla.bake after one untimed warm-up run (the best is reported)")
+    parser.add_argument("--load", type=int, default=2, help="busy-loop processes for the second run (0: idle only)")
     args = parser.parse_args(argv)
 
     bpy.ops.wm.read_factory_settings(use_empty=True)
@@ -132,55 +152,72 @@ def main(argv=None) -> int:
     small, rotations, translations = without_joints(skeleton, rotations, translations, DROPPED)
     take = Take(name="bench", skeleton=small, rotations=rotations, translations=translations, fps=120.0).validate()
     armature = convert.new_armature(bpy.context, small, "Bench Rig")
-    print(f"take: {take.frames} frames, {len(small)} bones ({', '.join(DROPPED)} dropped from the CMU skeleton)")
+    print(f"take: {take.frames} frames, {len(small)} bones ({', '.join(DROPPED)} dropped from the CMU skeleton); "
+          f"Blender {bpy.app.version_string}")
 
-    times = []
-    for _ in range(max(args.repeat, 1)):
-        started = time.perf_counter()
-        result = bake.bake_take(scene, armature, take, frame_start=1, ball=False)
-        times.append(time.perf_counter() - started)
-    ours_ms = min(times) * 1e3
-    actions_after = len(bpy.data.actions)
-    print(f"ours: bake_take {ours_ms:.1f} ms (best of {len(times)}; first {times[0] * 1e3:.1f} ms), "
-          f"{result.keys} keys in {result.fcurves} F-curves; {actions_after} Action(s) after {len(times)} bakes")
-
-    started = time.perf_counter()
-    reduced = bake.bake_take(scene, armature, take, frame_start=1, ball=False, reduce_error=1e-4)
-    reduced_ms = (time.perf_counter() - started) * 1e3
-    print(f"ours, reduced (max error 1e-4): {reduced_ms:.1f} ms, {reduced.keys} of {reduced.keys_before_reduction} keys")
-    result = bake.bake_take(scene, armature, take, frame_start=1, ball=False)  # back to every frame for the comparison
+    result = bake.bake_take(scene, armature, take, frame_start=1, ball=False)
     ours_keys = curve_keys(result.action)
-
     # Blender's bake of the same motion, playing from our Action.
     anim.assign_action(armature, result.action)
     armature.animation_data.use_nla = False
-    view_layer = bpy.context.view_layer
-    view_layer.objects.active = armature
+    bpy.context.view_layer.objects.active = armature
     armature.select_set(True)
-    before = set(bpy.data.actions)
-    with bpy.context.temp_override(active_object=armature, object=armature, selected_objects=[armature],
-                                   selected_editable_objects=[armature]):
-        started = time.perf_counter()
-        status = bpy.ops.nla.bake(frame_start=1, frame_end=take.frames, step=1, only_selected=False,
-                                  visual_keying=True, bake_types={'POSE'}, channel_types={'LOCATION', 'ROTATION'},
-                                  use_current_action=False, clean_curves=False)
-        blender_ms = (time.perf_counter() - started) * 1e3
-    if status != {'FINISHED'}:
-        print(f"nla.bake returned {status}")
-        return 1
-    baked = [a for a in bpy.data.actions if a not in before]
-    if not baked:
-        print("nla.bake made no Action")
-        return 1
+    override = dict(active_object=armature, object=armature, selected_objects=[armature],
+                    selected_editable_objects=[armature])
+    baked = []
+
+    def nla_bake():
+        before = set(bpy.data.actions)
+        with bpy.context.temp_override(**override):
+            status = bpy.ops.nla.bake(frame_start=1, frame_end=take.frames, step=1, only_selected=False,
+                                      visual_keying=True, bake_types={'POSE'}, channel_types={'LOCATION', 'ROTATION'},
+                                      use_current_action=False, clean_curves=False)
+        if status != {'FINISHED'}:
+            raise SystemExit(f"nla.bake returned {status}")
+        new = [act for act in bpy.data.actions if act not in before]
+        if not new:
+            raise SystemExit("nla.bake made no Action")
+        baked.append(new[0])
+        anim.assign_action(armature, result.action)  # every run bakes the same motion
+        armature.animation_data.use_nla = False
+
+    def ours():
+        nonlocal result
+        result = bake.bake_take(scene, armature, take, frame_start=1, ball=False)
+
+    nla_bake()  # warm-up, untimed: Blender's first bake pays for caches and Python imports
     theirs = curve_keys(baked[0])
     diff, compared, where, norm_error = max_key_difference(ours_keys, theirs)
-    ratio = blender_ms / ours_ms
-    print(f"blender: bpy.ops.nla.bake {blender_ms:.1f} ms, {sum(len(v[0]) for v in theirs.values())} keys in "
-          f"{len(theirs)} F-curves")
-    print(f"ratio: {ratio:.1f}x faster (target >= 10x)")
-    print(f"max key difference: {diff:.2e} over {compared} matching F-curves (worst: {where or '-'}; target <= 1e-5)")
-    print(f"(nla.bake's quaternion keys are off unit length by up to {norm_error:.1e}; compared normalised)")
-    print(f"Blender {bpy.app.version_string}")
+    their_keys = sum(len(v[0]) for v in theirs.values())
+    print(f"keys: ours {result.keys} in {result.fcurves} F-curves, nla.bake {their_keys} in {len(theirs)} F-curves; "
+          f"max key difference {diff:.2e} over {compared} matching F-curves (worst: {where or '-'}; target <= 1e-5); "
+          f"nla.bake's quaternion keys off unit length by up to {norm_error:.1e} (compared normalised)")
+    rows = {}
+    for cond, processes in conditions(args.load):
+        with cpu_load(processes):
+            print(f"\n== {cond}{f' ({processes} busy-loop processes started by this benchmark)' if processes else ''}; "
+                  f"{machine_load()}")
+            # Both warm (ours was run above; nla.bake too), both best-of, one after the other.
+            ours_s, ours_first = best_of(ours, args.repeat)
+            started = time.perf_counter()
+            reduced = bake.bake_take(scene, armature, take, frame_start=1, ball=False, reduce_error=1e-4)
+            reduced_s = time.perf_counter() - started
+            ours()  # back to every frame: nla.bake plays this Action
+            anim.assign_action(armature, result.action)
+            armature.animation_data.use_nla = False
+            blender_s, blender_first = best_of(nla_bake, args.repeat_blender)
+            rows[cond] = (ours_s, blender_s)
+            print(f"ours: bake_take {ours_s * 1e3:.1f} ms (best of {args.repeat}, warm; first {ours_first * 1e3:.1f} ms), "
+                  f"{result.keys / ours_s / 1e6:.2f} M keys/s; reduced (1e-4): {reduced_s * 1e3:.1f} ms, "
+                  f"{reduced.keys} of {reduced.keys_before_reduction} keys")
+            print(f"blender: nla.bake {blender_s * 1e3:.1f} ms (best of {args.repeat_blender} after a warm-up run; "
+                  f"first timed {blender_first * 1e3:.1f} ms), {their_keys / blender_s / 1e6:.2f} M keys/s")
+            print(f"ratio: {blender_s / ours_s:.1f}x faster (target >= 10x); keys per second "
+                  f"{(result.keys / ours_s) / (their_keys / blender_s):.1f}x")
+    for action in baked:
+        bpy.data.actions.remove(action)
+    ratio = rows["idle"][1] / rows["idle"][0]
+    print("\n" + "; ".join(f"{c}: {o * 1e3:.1f} ms vs {b * 1e3:.1f} ms = {b / o:.1f}x" for c, (o, b) in rows.items()))
     return 0 if ratio >= 10.0 and diff <= 1e-5 and compared > 0 else 1
 
 

@@ -1,27 +1,35 @@
-"""The numpy runtime against torch eager on the same weights, and the whole controller step.
+"""The numpy runtime against torch eager on the same weights, the controller step and the live step,
+on 1 and 2 threads, idle and under a competing CPU load.
 
-    python benchmarks/bench_runtime.py [--rounds 10] [--threads N] [--model presets/models/default.npz]
+    python benchmarks/bench_runtime.py [--rounds 6] [--threads 1 2] [--load 2] [--steps 300] [--no-live]
+
+Every part runs twice: idle (other jobs on a shared machine included) and under load, with
+`--load` busy-loop processes this benchmark starts itself (benchmarks/cpu_load.py: bounded in
+time, stopped at the end). In each, every thread count in `--threads` is measured, numpy's
+OpenBLAS (`core.blas_threads`) and torch (`torch.set_num_threads`) set alike.
 
 1. Paper-size network (8 experts, 512 hidden, 734 + 130 -> 588; random weights, the same for
-   both), same thread count for numpy's OpenBLAS and torch (default: torch's, the core count):
-   per-frame time for 1 character (numpy `controller.Runtime`, `core.network.forward`, torch
-   eager `training.model.MixtureOfExperts` under inference_mode, and torch the reference's way:
-   blend the expert weights by the gating output, then a normal layer), with the expert weights
-   read per frame / time as GB/s against a same-run GEMV streaming rate; then 10 characters: one
-   batched numpy pass against 10 sequential torch calls (and torch batched), with GFLOP/s as a
-   fraction of a same-run large numpy matmul; and where the numpy time goes (gating, the three
-   products, the rest). Variants are timed in interleaved rounds (median of round medians), so
-   load from other jobs hits all of them alike.
+   both): per-frame time for 1 character (numpy `controller.Runtime`, `core.network.forward`,
+   torch eager `training.model.MixtureOfExperts` under inference_mode, and torch the reference's
+   way: blend the expert weights by the gating output, then a normal layer); 10 characters: one
+   batched numpy pass against 10 sequential torch calls and against torch's own batched call;
+   same-run references (a 2048^3 matmul's GFLOP/s, a 32 MiB GEMV's GB/s); where the numpy time
+   goes (idle only). Variants and thread counts are timed in interleaved rounds (median of round
+   medians), so load from other jobs hits all of them alike. Ratios: numpy at the runtime's
+   setting (`blas_threads.RUNTIME_THREADS`) against the best torch of the same run and condition
+   (its faster thread count and way), and at equal thread counts.
 2. The whole `Controller.step` (inputs, style, network, root, phases, pose, foot IK, ball) for 1 and
-   10 characters with the default bundle, as a fraction of a 30 Hz frame (33.3 ms).
+   10 characters with the default bundle: mean / median / p95 ms per step, as a fraction of a
+   30 Hz frame (33.3 ms).
+3. The live step in Blender (bpy): `LiveSession.tick` on a CMU armature (input, controller, pose
+   written), the thread count set through the session's own hook.
 Numbers only, no asserts on time.
 """
 from __future__ import annotations
 
 import argparse
-import ctypes
-import glob
 import os
+import tempfile
 import statistics
 import sys
 import time
@@ -31,8 +39,11 @@ import numpy as np
 
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
+sys.path.insert(0, str(REPO / "benchmarks"))
 
-from addon.core import network  # noqa: E402
+from cpu_load import conditions, cpu_load, machine_load  # noqa: E402
+
+from addon.core import blas_threads, network  # noqa: E402
 from addon.core.bundle import Bundle  # noqa: E402
 from addon.core.controller import Controller, Runtime  # noqa: E402
 from addon.core.features import FeatureLayout  # noqa: E402
@@ -98,39 +109,34 @@ def torch_reference_style(bundle: Bundle, model):
     return forward
 
 
-def blas_threads(count: int | None = None) -> int | None:
-    """numpy's OpenBLAS thread count (set it first when `count` is given); None where the library's
-    functions are not found (another BLAS). Benchmark only: the runtime never touches threads."""
-    folder = Path(np.__file__).resolve().parent
-    for path in sorted(glob.glob(str(folder.parent / "numpy.libs" / "*openblas*"))
-                       + glob.glob(str(folder / ".dylibs" / "*openblas*"))):
-        try:
-            lib = ctypes.CDLL(path)
-        except OSError:
-            continue
-        for suffix in ("64_", ""):
-            get = getattr(lib, f"openblas_get_num_threads{suffix}", None)
-            put = getattr(lib, f"openblas_set_num_threads{suffix}", None)
-            if get is not None and put is not None:
-                if count:
-                    put(int(count))
-                return int(get())
-    return None
+def use_threads(threads: int) -> None:
+    """numpy's OpenBLAS and torch's intra-op pool both on `threads`."""
+    import torch
+
+    blas_threads.set_threads(threads)
+    if torch.get_num_threads() != threads:
+        torch.set_num_threads(threads)
 
 
 def interleaved(fns: dict, rounds: int, reps: int = 20, settle: float = 0.2) -> dict:
     """Median seconds of one call for each function: `rounds` rounds, each running every function in
-    turn, untimed for `settle` seconds, then timed `reps` times; the median of the round medians.
-    The untimed part outlasts the other library's idle threads: OpenBLAS's workers spin for about
-    2^28 cycles (~0.1 s) after a call and would take a core from torch's threads (and the reverse)."""
+    turn, untimed for `settle` seconds, then timed up to `reps` times (fewer for slow calls: as
+    many as ran in the settle time, at least 5); the median of the round medians. A value may be
+    (threads, fn): both libraries are set to that many threads first. The untimed part outlasts
+    the other library's idle threads: OpenBLAS's workers spin for about 2^28 cycles (~0.1 s)
+    after a call and would take a core from torch's threads (and the reverse)."""
     samples = {name: [] for name in fns}
     for _ in range(rounds):
         for name, fn in fns.items():
-            started = time.perf_counter()
+            if isinstance(fn, tuple):
+                use_threads(fn[0])
+                fn = fn[1]
+            started, calls = time.perf_counter(), 0
             while time.perf_counter() - started < settle:
                 fn()
+                calls += 1
             times = []
-            for _ in range(reps):
+            for _ in range(max(5, min(reps, calls))):
                 t = time.perf_counter()
                 fn()
                 times.append(time.perf_counter() - t)
@@ -167,22 +173,110 @@ def profile(runtime: Runtime, x: np.ndarray, g: np.ndarray, rounds: int) -> dict
     return times
 
 
+FRAME_MS = 1000.0 / 30.0
+
+
+def spread(samples) -> dict:
+    a = np.asarray(samples) * 1e3
+    return {"mean": float(a.mean()), "median": float(np.median(a)), "p95": float(np.percentile(a, 95))}
+
+
+def controller_steps(bundle, skeleton, threads: int, characters: int, style, steps: int) -> dict:
+    """ms per `Controller.step` (each step timed; mean, median, p95) on `threads` BLAS threads, and
+    the inputs + network part alone (median)."""
+    with blas_threads.limited(threads):
+        controller = Controller(bundle, skeleton, characters=characters, style=style)
+        controls = {"move_x": 0.8, "turn": 0.1, "dribble_y": 0.5}
+        for _ in range(30):
+            controller.step(1 / 30, controls)
+        samples = []
+        for _ in range(steps):
+            t = time.perf_counter()
+            controller.step(1 / 30, controls)
+            samples.append(time.perf_counter() - t)
+        network_s = timed(lambda: controller.runtime.forward(
+            *controller.runtime.normalise(*controller.build_inputs())), 60)
+    return {**spread(samples), "network": network_s * 1e3}
+
+
+class LiveScene:
+    """A CMU armature imported by the add-on's own operator (a tmp copy of 06_02), for `LiveSession`
+    ticks as the Live panel runs them: input, controller step, pose written into Blender."""
+
+    def __init__(self, clip: Path):
+        import shutil
+
+        import bpy
+
+        import addon
+        from addon.blender import network_ui
+
+        self.bpy = bpy
+        if not hasattr(bpy.types.Scene, "courtside"):
+            addon.register()
+        self.folder = tempfile.mkdtemp(prefix="courtside-bench-")
+        shutil.copy2(clip, Path(self.folder) / clip.name)
+        bpy.ops.wm.read_factory_settings(use_empty=True)
+        status = bpy.ops.courtside.import_clips(files=[{"name": clip.name}], directory=f"{self.folder}/")
+        assert status == {'FINISHED'}, status
+        self.armature = next(o for o in bpy.data.objects if o.type == 'ARMATURE')
+        self.bundle = network_ui.load_network(network_ui.default_network_path())
+
+    def ticks(self, threads: int, steps: int) -> dict:
+        """ms per tick on `threads` BLAS threads (the session's own `blas_threads.runtime()` hook),
+        ticks paced at 30 Hz (a tick, then sleep to the next frame), as in Blender."""
+        from addon.blender.live_session import STEP_S, LiveSession
+
+        saved = blas_threads.RUNTIME_THREADS
+        blas_threads.RUNTIME_THREADS = threads
+        try:
+            session = LiveSession(self.bundle, [self.armature], scene=self.bpy.context.scene).start()
+            session.pressed.add("W")
+            samples = []
+            due = time.perf_counter()
+            for i in range(30 + steps):  # paced at 30 Hz like the Live panel's timer: idle between ticks
+                t = time.perf_counter()
+                session.tick(STEP_S)
+                if i >= 30:
+                    samples.append(time.perf_counter() - t)
+                due += STEP_S
+                wait = due - time.perf_counter()
+                if wait > 0:
+                    time.sleep(wait)
+                else:
+                    due = time.perf_counter()
+            parts = session.mean_ms()
+            session.stop()
+        finally:
+            blas_threads.RUNTIME_THREADS = saved
+        return {**spread(samples), "input": parts[0], "controller": parts[1], "pose": parts[2]}
+
+    def close(self):
+        import shutil
+
+        shutil.rmtree(self.folder, ignore_errors=True)
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--rounds", type=int, default=10, help="interleaved timing rounds")
-    parser.add_argument("--threads", type=int, default=0,
-                        help="threads for numpy's OpenBLAS and for torch alike (0: torch's default)")
+    parser.add_argument("--rounds", type=int, default=6, help="interleaved timing rounds")
+    parser.add_argument("--threads", type=int, nargs="+", default=[1, 2],
+                        help="thread counts for numpy's OpenBLAS and torch alike, each measured")
+    parser.add_argument("--load", type=int, default=2,
+                        help="busy-loop processes for the 'under load' column (0: idle only)")
     parser.add_argument("--model", default=str(REPO / "presets" / "models" / "default.npz"))
-    parser.add_argument("--steps", type=int, default=300, help="controller steps to time")
+    parser.add_argument("--steps", type=int, default=300, help="controller steps / live ticks to time")
+    parser.add_argument("--no-live", action="store_true", help="skip the Blender live step (needs bpy)")
     args = parser.parse_args(argv)
 
     import torch
 
-    threads = args.threads or torch.get_num_threads()
-    torch.set_num_threads(threads)
-    blas = blas_threads(threads)
-    print(f"numpy {np.__version__} (OpenBLAS threads: {blas if blas else 'unknown, not set'}), "
-          f"torch {torch.__version__} ({torch.get_num_threads()} threads), {os.cpu_count()} CPUs")
+    start_threads = (blas_threads.get_threads(), torch.get_num_threads())
+    print(f"numpy {np.__version__} (OpenBLAS: {blas_threads.library() or 'not found: threads not set'}; "
+          f"default threads {start_threads[0]}), torch {torch.__version__} (default threads {start_threads[1]}); "
+          f"{machine_load()}")
+    threads = list(dict.fromkeys(args.threads))
+    chosen = blas_threads.RUNTIME_THREADS
 
     bundle = paper_bundle()
     runtime = Runtime(bundle)
@@ -237,69 +331,110 @@ def main(argv=None) -> int:
         ("10 characters", "torch reference blend, 10 calls", torch_ten_reference, 10),
         ("10 characters", "torch eager, one batched call", torch_ten_batched, 10),
     ]
-    times = interleaved({name: fn for _, name, fn, _ in rows}, args.rounds)
     a = rng.normal(size=(2048, 2048)).astype(np.float32)
     b = rng.normal(size=(2048, 2048)).astype(np.float32)
     stream = rng.normal(size=(8192, 1024)).astype(np.float32)  # 32 MiB, read once by a GEMV
     vector = rng.normal(size=1024).astype(np.float32)
-    references = interleaved({"matmul": lambda: a @ b, "gemv": lambda: stream @ vector}, 3, reps=5, settle=0.1)
-    peak = 2 * 2048 ** 3 / references["matmul"] / 1e9
-    stream_rate = stream.nbytes / references["gemv"] / 1e9
-    print(f"same-run numpy matmul 2048^3 float32: {peak:.1f} GFLOP/s; same-run GEMV over a 32 MiB matrix: "
-          f"{stream_rate:.1f} GB/s\n")
-    print(f"{'':14} {'implementation':36} {'ms / frame':>10} {'GB/s':>7} {'GFLOP/s':>8} {'of matmul':>9}")
-    for group, name, _, count in rows:
-        seconds = times[name]
-        per_call = "calls" in name  # every call reads all the weights
-        reads = weight_bytes * (count if per_call else 1)
-        gflops = flops_row * count / seconds / 1e9
-        print(f"{group:14} {name:36} {seconds * 1e3:10.3f} {reads / seconds / 1e9:7.2f} {gflops:8.2f} "
-              f"{gflops / peak:9.1%}")
-    one_np = times["numpy Runtime"]
-    one_torch = min(times["torch eager (all experts, mixed)"], times["torch eager, reference blend"])
-    ten_np = times["numpy Runtime, one batched pass"]
-    ten_torch = min(times["torch eager, 10 sequential calls"], times["torch reference blend, 10 calls"])
-    print(f"\n1 character: numpy {one_torch / one_np:.2f}x the speed of torch eager (the faster torch; target >= 1), "
-          f"{weight_bytes / one_np / 1e9:.1f} GB/s of weights = {weight_bytes / one_np / 1e9 / stream_rate:.0%} "
-          f"of the GEMV streaming rate")
-    print(f"10 characters: one numpy batched pass {ten_torch / ten_np:.2f}x faster than 10 sequential torch calls "
-          f"(the faster torch; target >= 4); against the reference-style blend "
-          f"{times['torch reference blend, 10 calls'] / ten_np:.2f}x")
 
-    for label, x, g in (("1 character", x1, g1), ("10 characters", x10, g10)):
-        parts = profile(runtime, x, g, max(args.rounds // 2, 3))
-        products = sum(v for k, v in parts.items() if k.startswith("product"))
-        gflops = flops_row * len(x) / products / 1e9
-        print(f"\nnumpy pass, {label}: " + ", ".join(f"{k} {v * 1e3:.3f}" for k, v in parts.items()) + " ms")
-        print(f"  products {products * 1e3:.3f} ms: {weight_bytes / products / 1e9:.1f} GB/s, {gflops:.1f} GFLOP/s "
-              f"= {gflops / peak:.0%} of the matmul")
+    default = skeleton = None
+    if Path(args.model).is_file():
+        from addon.core.bundle import load_bundle
+        from addon.core.controller import skeleton_for_bundle
 
-    model_path = Path(args.model)
-    if not model_path.is_file():
-        print(f"\n{model_path} not found: no controller timing")
-        return 0
-    from addon.core.bundle import load_bundle
-    from addon.core.controller import skeleton_for_bundle
+        default = load_bundle(Path(args.model))
+        skeleton = skeleton_for_bundle(default)
+    live = None
+    if not args.no_live and default is not None:
+        clip = REPO.parent / "shared" / "data" / "cmu" / "06_02.bvh"
+        try:
+            live = LiveScene(clip) if clip.is_file() else None
+        except ImportError as error:
+            print(f"no live step: {error}")
 
-    default = load_bundle(model_path)
-    skeleton = skeleton_for_bundle(default)
-    print(f"\ncontroller step with {model_path.name} ({default.experts} experts, "
-          f"{default.layers('motion')[0][0].shape[2]} hidden, {default.layout.input_size} + "
-          f"{default.layout.gating_size} -> {default.layout.output_size}):")
-    for characters, style in ((1, None), (1, "loose"), (10, None)):
-        controller = Controller(default, skeleton, characters=characters, style=style)
-        controls = {"move_x": 0.8, "turn": 0.1, "dribble_y": 0.5}
-        for _ in range(30):
-            controller.step(1 / 30, controls)
-        started = time.perf_counter()
-        for _ in range(args.steps):
-            controller.step(1 / 30, controls)
-        per_step = (time.perf_counter() - started) / args.steps
-        forward = timed(lambda: controller.runtime.forward(
-            *controller.runtime.normalise(*controller.build_inputs())), 100)
-        print(f"  {characters:2d} character(s){' style ' + style if style else '':12}: {per_step * 1e3:6.2f} ms per step "
-              f"({per_step / (1 / 30):.1%} of 33.3 ms; {per_step / characters * 1e3:.2f} ms per character), "
-              f"of which inputs + network {forward * 1e3:.2f} ms")
+    net, refs, steps, ticks = {}, {}, {}, {}
+    columns = [(cond, t) for cond, _ in conditions(args.load) for t in threads]
+    for cond, processes in conditions(args.load):
+        with cpu_load(processes):
+            print(f"\n== {cond}{f' ({processes} busy-loop processes started by this benchmark)' if processes else ''}; "
+                  f"{machine_load()}")
+            fns = {(t, name): (t, fn) for t in threads for _, name, fn, _ in rows}
+            for key, value in interleaved(fns, args.rounds).items():
+                net[(cond,) + key] = value
+            for key, value in interleaved({(t, k): (t, fn) for t in threads for k, fn in
+                                           (("matmul", lambda: a @ b), ("gemv", lambda: stream @ vector))},
+                                          3, reps=5, settle=0.1).items():
+                refs[(cond,) + key] = value
+            if cond == "idle":
+                for t in threads:
+                    use_threads(t)
+                    for label, x, g in (("1 character", x1, g1), ("10 characters", x10, g10)):
+                        parts = profile(runtime, x, g, max(args.rounds // 2, 3))
+                        print(f"numpy pass, {label}, {t} thread(s): "
+                              + ", ".join(f"{k} {v * 1e3:.3f}" for k, v in parts.items()) + " ms")
+            if default is not None:
+                for t in threads:
+                    for characters, style in ((1, None), (1, "loose"), (10, None)):
+                        steps[(cond, t, characters, style)] = controller_steps(default, skeleton, t, characters,
+                                                                               style, args.steps)
+                    if live is not None:
+                        ticks[(cond, t)] = live.ticks(t, args.steps)
+    use_threads(start_threads[0])
+    torch.set_num_threads(start_threads[1])
+    if live is not None:
+        live.close()
+
+    def head(width=36):
+        return f"{'':{width}} " + " ".join(f"{c + ' ' + str(t) + 't':>11}" for c, t in columns)
+
+    print(f"\n-- network, ms per frame (same-run interleaved medians); 't' = threads for numpy's OpenBLAS and torch")
+    print(head(51))
+    for group, name, _, _ in rows:
+        print(f"{group:14} {name:36} " + " ".join(f"{net[(c, t, name)] * 1e3:11.3f}" for c, t in columns))
+    print(f"{'same-run 2048^3 matmul GFLOP/s':51} "
+          + " ".join(f"{2 * 2048 ** 3 / refs[(c, t, 'matmul')] / 1e9:11.1f}" for c, t in columns))
+    print(f"{'same-run 32 MiB GEMV GB/s':51} "
+          + " ".join(f"{stream.nbytes / refs[(c, t, 'gemv')] / 1e9:11.1f}" for c, t in columns))
+
+    print(f"\n-- ratios, each against the baseline measured in the same run (numpy on {chosen} thread(s), the "
+          f"runtime's setting; 'best torch' = the faster of torch's {', '.join(map(str, threads))} thread(s) "
+          f"and of its two ways)")
+    for cond, _ in conditions(args.load):
+        def best(names, cond=cond):
+            return min(net[(cond, t, n)] for t in threads for n in names)
+
+        one = net[(cond, chosen, "numpy Runtime")]
+        ten = net[(cond, chosen, "numpy Runtime, one batched pass")]
+        one_torch1 = min(net[(cond, 1, n)] for n in ("torch eager (all experts, mixed)",
+                                                      "torch eager, reference blend")) if 1 in threads else None
+        print(f"{cond}: 1 character numpy {one * 1e3:.3f} ms: {best(['torch eager (all experts, mixed)', 'torch eager, reference blend']) / one:.2f}x "
+              f"best torch" + (f", {one_torch1 / one:.2f}x torch on 1 thread" if one_torch1 else "")
+              + f"; 10 characters numpy {ten * 1e3:.3f} ms: "
+              f"{best(['torch eager, 10 sequential calls', 'torch reference blend, 10 calls']) / ten:.2f}x best 10 "
+              f"sequential torch calls, {best(['torch eager, one batched call']) / ten:.2f}x torch's own batched call")
+        for t in threads:
+            print(f"   same threads ({t}t): 1 character {min(net[(cond, t, n)] for n in ('torch eager (all experts, mixed)', 'torch eager, reference blend')) / net[(cond, t, 'numpy Runtime')]:.2f}x, "
+                  f"10 sequential {min(net[(cond, t, n)] for n in ('torch eager, 10 sequential calls', 'torch reference blend, 10 calls')) / net[(cond, t, 'numpy Runtime, one batched pass')]:.2f}x, "
+                  f"batched {net[(cond, t, 'torch eager, one batched call')] / net[(cond, t, 'numpy Runtime, one batched pass')]:.2f}x")
+
+    if steps:
+        print(f"\n-- Controller.step with {Path(args.model).name}, ms (mean / median / p95 of {args.steps} steps; "
+              f"of a {FRAME_MS:.1f} ms frame)")
+        for (cond, t, characters, style), r in steps.items():
+            print(f"  {cond:5} {t}t {characters:2d} character(s){' style ' + style if style else '':12}: "
+                  f"{r['mean']:6.2f} / {r['median']:6.2f} / {r['p95']:6.2f} ms ({r['mean'] / FRAME_MS:5.1%}), "
+                  f"inputs + network {r['network']:.2f} ms")
+    if ticks:
+        print(f"\n-- live step in Blender (LiveSession.tick: input + controller + pose write), 1 character, ms "
+              f"(mean / median / p95 of {args.steps} ticks paced at 30 Hz)")
+        for (cond, t), r in ticks.items():
+            print(f"  {cond:5} {t}t: {r['mean']:6.2f} / {r['median']:6.2f} / {r['p95']:6.2f} ms "
+                  f"({r['mean'] / FRAME_MS:5.1%} of the frame; controller {r['controller']:.2f}, input "
+                  f"{r['input']:.2f}, pose {r['pose']:.2f})")
+        loaded = [r for (cond, t), r in ticks.items() if cond == "load" and t == chosen]
+        if loaded:
+            share = loaded[0]["mean"] / FRAME_MS
+            print(f"  runtime setting {chosen} thread(s): under load {loaded[0]['mean']:.2f} ms = {share:.1%} of the "
+                  f"frame (target under 1/3: {'met' if share < 1 / 3 else 'NOT met'})")
     return 0
 
 
