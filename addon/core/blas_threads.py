@@ -4,11 +4,11 @@ Why: the runtime's products are tiny (one character is a matrix-vector product p
 On an idle machine two BLAS threads share such a product; on a busy one (Blender's viewport and
 depsgraph threads, a render, another job) a multi-threaded call waits for a worker that has no core,
 and OpenBLAS's idle workers spin for ~0.1 s after each call, taking the core from the caller.
-Measured on the 2-core machine with two competing busy processes (benchmarks/bench_runtime.py,
-docs/runtime.md): the controller step for one character 2.9 ms on one thread against 15-17 ms
-on two. So the runtime runs its work on `RUNTIME_THREADS` (1) threads, set for the duration of a
-step or a synthesis and restored after it, so that numpy elsewhere in the process keeps its own
-setting.
+Measured on the shared 2-core machine under a competing load (benchmarks/bench_runtime.py,
+docs/runtime.md): the live step in Blender, median 3.9 ms on one thread against 67 ms on two; the
+demo 3.0x real time against 1.1x. So the runtime runs its work on `RUNTIME_THREADS` (1) threads,
+set for the duration of a step or a synthesis and restored after it, so that numpy elsewhere in
+the process keeps its own setting.
 
     with runtime():             # RUNTIME_THREADS for the controller's work
         controller.step(...)
