@@ -16,6 +16,7 @@ from addon.core.names import file_in
 from addon.core.sidecar import folder_is_writable, new_sidecar, read_sidecar, sidecar_path, write_sidecar
 
 NAME = "analyze"
+LONG_CLIP_FRAMES = 50_000
 HELP = "Contacts, ball reconstruction, action labels and local phases for mocap files; writes sidecars"
 
 
@@ -39,7 +40,9 @@ def _analyze_one(path: Path, args):
     sidecar = read_sidecar(side_file) or new_sidecar(path)
     clip = load_clip(path, sidecar_folder=args.sidecar_dir)
     settings = _contact_settings(args, sidecar)
-    analysis = analyze_clip(clip, sidecar, settings)
+    long_clip = clip.frames > LONG_CLIP_FRAMES  # minutes of work: say which stage is running
+    progress = (lambda stage: print(f"{clip.name}: {stage} ...", file=sys.stderr, flush=True)) if long_clip else None
+    analysis = analyze_clip(clip, sidecar, settings, progress=progress)
     if not args.dry_run:
         write_sidecar(side_file, sidecar_with_analysis(sidecar, analysis, settings))
     if args.plot:
