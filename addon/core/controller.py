@@ -858,7 +858,10 @@ class Controller:
     # ---- the step ----
     def step(self, dt: float, controls=None) -> list[StepResult]:
         """Advance by dt seconds (one network frame per 1/30 s; the remainder carries over) with the
-        controls: one for every character or a list, one per character. Returns one result each."""
+        controls: one for every character or a list, one per character. Returns one result each.
+
+        Bad numbers stop here: controls go through `sanitise_controls`, a non-finite turn_delta is
+        ignored, a NaN or negative dt advances nothing and a longer one than MAX_STEP_S that much."""
         if isinstance(controls, (list, tuple)):
             if len(controls) != self.n:
                 raise ValueError(f"{len(controls)} controls for {self.n} characters")
