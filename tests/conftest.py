@@ -61,7 +61,7 @@ def pytest_sessionfinish(session, exitstatus):
         reporter = session.config.pluginmanager.get_plugin("terminalreporter")
         message = f"tests changed {SHARED} (tests must never write there; copy to tmp_path):\n  {shown}"
         if reporter is not None:
-            reporter.ensure_newline()
+            reporter.write("\n")
             reporter.write_line(f"ERROR: {message}", red=True, bold=True)
         else:
             print(f"ERROR: {message}")
