@@ -107,6 +107,7 @@ def probe_bundles(ctx):
         wc, pr.run_worker(ctx, "core_bundle", wc, per_case=40, mem_mb=3000))
     row = ctx.row("model bundles", "`courtside synthesize --model`")
     out = ctx.root / "synth_out"
+    out.mkdir()
     for n, c in enumerate(ctx.pick(cases, len(cases), 12)):
         target = out / f"s{n}.bvh"
         pr.cli_case(ctx, row, c.label, ["synthesize", "--model", c.path, "--controls", "showcase", "--seconds",
@@ -366,7 +367,11 @@ def probe_big(ctx):
     motion_mb = frames * channels * 4 / 2 ** 20
     row = ctx.row("big files", f"a {size_mb:.0f} MB BVH (06_02 tiled: {frames:,} frames, {channels} channels)")
     out = ctx.root / "big_out"
-    timings = []
+    small = ctx.work / "small.bvh"
+    small.write_text(gen.base_bvh(pr.CMU_CLIP, 240))
+    base_run = ctx.cli(["inspect", small], timeout=60)  # what the interpreter and its imports take alone
+    timings = [f"| `courtside inspect` of a 240-frame clip (baseline) | {base_run.seconds:.1f} | "
+               f"{base_run.peak_mb:,.0f} | - | {'ok' if base_run.rc == 0 else base_run.rc} |"]
     for label, args, timeout in (
             ("`courtside inspect`", ["inspect", path], ctx.n(180, 90)),
             ("`courtside import`", ["import", path, "--no-sidecars"], ctx.n(240, 120)),
@@ -378,7 +383,9 @@ def probe_big(ctx):
                        f"{result} |")
     ctx.extra["Big files"] = "\n".join([
         f"{size_mb:.0f} MB BVH, {frames:,} frames x {channels} channels: the motion's own float32 size is "
-        f"{motion_mb:.0f} MB. Peak resident memory from wait4 (ru_maxrss); bounds: the time limits below, 8 GB.",
+        f"{motion_mb:.0f} MB. Peak resident memory from wait4 (ru_maxrss), the interpreter and its imports "
+        f"included (the baseline row); bounds: {ctx.n(180, 90)}-{ctx.n(240, 120)} s, 8 GB. The machine was shared "
+        "with other work, so the seconds are upper bounds.",
         "", "| path | seconds | peak RSS MB | peak / float32 motion | result |", "|---|---:|---:|---:|---|",
         *timings])
 
