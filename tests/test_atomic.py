@@ -179,6 +179,8 @@ if kind == "file":
 else:
     def write(tmp):
         tmp.write_bytes(b"from the child")
+        if kind == "pxr":  # USD saves through a temporary of its own: "<name without extension>.XXXXXX"
+            tmp.with_name(tmp.stem + ".tRXoQj").write_bytes(b"pxr's own")
         hold()
     write_atomic_path(target, write)
 print("DONE", flush=True)
@@ -196,7 +198,8 @@ def _temporaries(folder):
     return sorted(p for p in _listing(folder) if p.startswith("."))
 
 
-@pytest.mark.parametrize("kind, name", [("file", "clip.courtside.json"), ("path", "take.usda")])
+@pytest.mark.parametrize("kind, name", [("file", "clip.courtside.json"), ("path", "take.usda"),
+                                        ("pxr", "take.usda")])
 def test_the_next_write_removes_what_a_killed_writer_left(tmp_path, kind, name):
     target = tmp_path / name
     children = [_writer(target, kind) for _ in range(2)]
@@ -204,7 +207,8 @@ def test_the_next_write_removes_what_a_killed_writer_left(tmp_path, kind, name):
         child.send_signal(signal.SIGKILL)
         child.wait(timeout=30)
     left = _temporaries(tmp_path)
-    assert len(left) == 2 and all(str(c.pid) in " ".join(left) for c in children)  # the pid is in the name
+    per_child = 2 if kind == "pxr" else 1
+    assert len(left) == 2 * per_child and all(str(c.pid) in " ".join(left) for c in children)  # pid in the name
     other = tmp_path / f".other.json.{children[0].pid}-abcdefgh.tmp"  # another target's: not ours to remove
     other.write_bytes(b"x")
     if kind == "file":

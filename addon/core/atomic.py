@@ -25,6 +25,7 @@ NO_SPACE = "No space left on device"  # one wording for a full disk, whatever wr
 _NAME_BYTES = 120  # of the target's name inside a temporary name (file names stop at 255 bytes)
 _WITH_PID = re.compile(r"(\d+)-[a-z0-9_]{8}")  # tempfile's random part: 8 of [a-z0-9_]
 _WITHOUT_PID = re.compile(r"[a-z0-9_]{8}")
+_PXR_TEMP = re.compile(r"(\d+-[a-z0-9_]{8})\.[A-Za-z0-9]{6}")  # pxr's ArchMakeTmpFile: 6 random characters
 
 
 def write_atomic(path, write: Callable[[BinaryIO], None]) -> None:
@@ -148,6 +149,12 @@ def remove_stale_temporaries(path) -> list[Path]:
             name = entry.name
             middles = [name[len(prefix):len(name) - len(s)] for s in suffixes
                        if name.startswith(prefix) and name.endswith(s) and len(name) > len(prefix) + len(s)]
+            if keep_extension and name.startswith(prefix):
+                # USD saves our temporary layer through a temporary file of its own,
+                # "<our temporary name without extension>.XXXXXX", left behind when killed too.
+                pxr_temp = _PXR_TEMP.fullmatch(name[len(prefix):])
+                if pxr_temp:
+                    middles.append(pxr_temp.group(1))
             middle = next((m for m in middles if _WITH_PID.fullmatch(m) or _WITHOUT_PID.fullmatch(m)), None)
             if middle is None:
                 continue
