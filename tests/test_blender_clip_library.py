@@ -12,6 +12,8 @@ import shutil
 import sys
 from pathlib import Path
 
+import struct
+
 import numpy as np
 import pytest
 
@@ -25,6 +27,7 @@ import addon  # noqa: E402
 from addon.blender import convert, ops_import, prefs  # noqa: E402
 from addon.blender.import_job import ImportJob  # noqa: E402
 from addon.core.library import load_clip  # noqa: E402
+from addon.core.fbx_check import MAGIC, check_fbx  # noqa: E402
 from courtside.commands import import_library  # noqa: E402
 
 from blender_fixtures import registered  # noqa: E402,F401
@@ -293,6 +296,7 @@ def test_fbx_import_matches_the_bvh_clip(tmp_path):
                                     bake_anim=True, bake_anim_simplify_factor=0.0) == {'FINISHED'}
     bpy.ops.wm.read_factory_settings(use_empty=True)
 
+    assert check_fbx(fbx) == 7400  # Blender's own exporter's files pass the structure check
     assert import_clips(fbx.name, directory=tmp_path) == {'FINISHED'}
     (entry,) = bpy.context.scene.courtside.clips
     assert (entry.name, entry.frames, entry.fps, entry.tpose_frame) == ("dribble", 721, 120.0, 0)
@@ -308,6 +312,20 @@ def test_bad_fbx_is_reported_and_leaves_no_new_data(tmp_path):
     bad.write_bytes(b"Kaydara FBX Binary  \x00" + bytes(200))
     before = data_state()
     with pytest.raises(RuntimeError, match="broken.fbx"):
+        import_clips(bad.name, directory=tmp_path)
+    assert data_state() == before
+
+
+@pytest.mark.parametrize("junk", [
+    MAGIC + struct.pack("<I", 7400) + bytes(range(256)) * 64,  # a binary header, then noise
+    MAGIC + struct.pack("<I", 7400) + struct.pack("<IIIB", 0xFFFFFFF0, 1, 1, 4) + b"Objs" + bytes(64),
+])
+def test_junk_fbx_is_refused_before_blenders_importer(tmp_path, junk):
+    """Blender's importer allocated gigabytes on these; the structure check names the damage first."""
+    bad = tmp_path / "junk.fbx"
+    bad.write_bytes(junk)
+    before = data_state()
+    with pytest.raises(RuntimeError, match=r"junk\.fbx: damaged FBX file"):
         import_clips(bad.name, directory=tmp_path)
     assert data_state() == before
 

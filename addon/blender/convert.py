@@ -18,6 +18,7 @@ import numpy as np
 from ..core import quat
 from ..core.clip import Clip, snap_fps
 from ..core.errors import CourtsideError
+from ..core.fbx_check import check_fbx
 from ..core.bonespace import pose_basis
 from ..core.skeleton import Skeleton, local_from_world
 from . import anim
@@ -244,6 +245,7 @@ class FbxArmature:
 
 def import_fbx(context, path: Path) -> FbxArmature:
     """Import an FBX with Blender's importer and sample its animated armature into a Clip."""
+    check_fbx(path)  # the importer trusts the file: junk offsets send it allocating gigabytes
     before = {a.as_pointer() for a in bpy.data.objects}
     try:
         result = bpy.ops.import_scene.fbx(filepath=str(path), use_anim=True)
