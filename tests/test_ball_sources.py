@@ -68,3 +68,18 @@ def test_bad_track_files(tmp_path, name, text, problem):
     with pytest.raises(CourtsideError, match=problem.replace("[", r"\[").replace("]", r"\]")) as info:
         read_track_file(path)
     assert str(path) in str(info.value)
+
+
+@pytest.mark.parametrize("file, problem", [("../../nowhere/ball.csv", "cannot read ball track"),
+                                           ("ball.txt", "must be one of")])
+def test_a_sidecars_bad_ball_file_names_the_sidecar_and_the_field(tmp_path, cmu, file, problem):
+    mocap = tmp_path / "06_02.bvh"
+    mocap.write_bytes((cmu / "06_02.bvh").read_bytes())
+    side = tmp_path / "06_02.courtside.json"
+    write_sidecar(side, {"ball": {"source": "file", "file": file}})
+    before = side.read_bytes()
+    with pytest.raises(CourtsideError, match=problem) as info:
+        load_clip(mocap)
+    message = str(info.value)
+    assert message.startswith(f"{side}:") and 'field "ball.file"' in message and file.split("/")[-1] in message
+    assert side.read_bytes() == before

@@ -56,9 +56,16 @@ def prepare_clip(clip: Clip, sidecar: dict | None = None, remove_tpose: bool = T
         track = Path(ball.get("file", ""))
         if not track.is_absolute() and clip.source:
             track = Path(clip.source).parent / track
+        # The sidecar chose this file: its errors name the sidecar and the field, then the track.
+        where = f'field "ball.file" ({track})'
         if track.suffix.lower() not in TRACK_EXTENSIONS:
-            raise CourtsideError(f"ball track must be one of {', '.join(TRACK_EXTENSIONS)}", track)
-        clip = attach_track_file(clip, track)
+            raise CourtsideError(f"{where}: a ball track must be one of {', '.join(TRACK_EXTENSIONS)}",
+                                 sidecar_file or track)
+        try:
+            clip = attach_track_file(clip, track)
+        except CourtsideError as exc:
+            raise CourtsideError(f"{where}: {exc.problem}" + (f" (line {exc.line})" if exc.line else ""),
+                                 sidecar_file or track) from None
     elif source == "object":
         clip = replace(clip, ball_source=f"object:{ball.get('object', '')}")
     if remove_tpose:
