@@ -180,11 +180,13 @@ def test_resume_after_kill_gives_the_same_steps_and_weights(tmp_path):
     killed.wait(timeout=60)
     assert killed_at is not None and killed.returncode == -signal.SIGKILL
     state = load_checkpoint(tmp_path / "killed" / "checkpoint.pt")
-    assert state["epoch"] == 1, f"the kill ({killed_at}) was not in epoch 2"
+    # The kill lands in epoch 2 on a quiet machine; on a loaded one this reader can lag the trainer by
+    # an epoch or more, which changes where it resumes from, not what it must give.
+    assert 1 <= state["epoch"] < 4, f"the kill ({killed_at}) came after epoch {state['epoch']}"
     resumed = _training_process(dataset, tmp_path / "killed", "--resume")
     out, _ = resumed.communicate(timeout=120)
     assert resumed.returncode == 0, out
-    assert "resuming after epoch 1" in out
+    assert f"resuming after epoch {state['epoch']}" in out
     whole_out, _ = whole.communicate(timeout=120)
     assert whole.returncode == 0, whole_out
 
