@@ -19,7 +19,7 @@ then the best of --repeat-blender runs; ours the best of --repeat after a first 
 besides wall time. Idle, then under --load busy-loop processes the benchmark starts itself
 (benchmarks/cpu_load.py); the ratio always against nla.bake timed in the same condition.
 
-Run: python benchmarks/bench_bake.py [--frames 1800] [--repeat 5] [--repeat-blender 3] [--load 2]
+Run: python benchmarks/bench_bake.py [--frames 1800] [--repeat 5] [--repeat-blender 5] [--load 2]
 Prints the numbers; exits 1 when the idle ratio is below 10 or a key differs by more than 1e-5.
 """
 from __future__ import annotations
@@ -141,7 +141,7 @@ def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--frames", type=int, default=1800)
     parser.add_argument("--repeat", type=int, default=5, help="timed runs of our bake (the best is reported)")
-    parser.add_argument("--repeat-blender", type=int, default=3,
+    parser.add_argument("--repeat-blender", type=int, default=5,
                         help="timed runs of nla.bake after one untimed warm-up run (the best is reported)")
     parser.add_argument("--load", type=int, default=2, help="busy-loop processes for the second run (0: idle only)")
     args = parser.parse_args(argv)
