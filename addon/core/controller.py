@@ -430,7 +430,8 @@ class StepResult:
 def skeleton_for_bundle(bundle: Bundle, path=None, search=()) -> Skeleton:
     """The character skeleton for a bundle: from `path` (a BVH of the character), else from the
     bundle's metadata when it carries rest offsets, else from one of the bundle's training clips
-    found in the `search` folders (default: the CMU data beside the repository)."""
+    found in the `search` folders (default: the bundle's own folder; an installed extension has
+    no repository around it to look in)."""
     from .library import load_clip
 
     if path is not None:
@@ -441,7 +442,7 @@ def skeleton_for_bundle(bundle: Bundle, path=None, search=()) -> Skeleton:
         tails = None if tails is None else np.array([[np.nan] * 3 if t is None else t for t in tails], dtype=float)
         return Skeleton(meta["names"], meta["parents"], np.asarray(meta["offsets"], dtype=float), tails)
     clips = [c for c in (bundle.metadata.get("dataset") or {}).get("clips") or [] if c]
-    folders = list(search) or [Path(__file__).resolve().parents[3] / "shared" / "data" / "cmu"]
+    folders = list(search) or ([Path(bundle.path).parent] if bundle.path else [])
     for folder in folders:
         for name in clips:
             if not isinstance(name, str) or safe_component(name) != name:  # metadata is data: no "../x", no "/x"
