@@ -28,9 +28,8 @@ Numbers only, no asserts on time.
 from __future__ import annotations
 
 import argparse
-import os
-import tempfile
 import statistics
+import tempfile
 import sys
 import time
 from pathlib import Path
