@@ -13,11 +13,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from . import blas_threads, quat
+from . import blas_threads
 from .controller import Controller, ControllerSettings
 from .features import FPS
 from .styles import Style
-from .take import Take
+from .take import Take, TakeRecorder
 
 
 @dataclass
@@ -44,31 +44,20 @@ def _synthesize(bundle, curves, seconds, style, skeleton, settings, name, progre
     frames = max(int(round(seconds * FPS)), 1)
     values = curves.frames(FPS, seconds)
     skeleton = controller.skeleton
-    joints = len(skeleton)
-    rotations = np.empty((frames, joints, 4))
-    translations = np.repeat(skeleton.offsets[None], frames, axis=0)
-    positions = np.empty((frames, joints, 3))
-    ball = np.empty((frames, 3))
+    recorder = TakeRecorder()
+    positions = np.empty((frames, len(skeleton), 3))
     feet = np.empty((frames, 2, 3))
-    contacts = np.empty((frames, controller.contact_count))
-    phases = np.empty((frames, controller.contact_count, 2))
-    actions = np.empty((frames, 5))
     ball_free = np.empty(frames, dtype=bool)
-    root = controller.root_joint
     started = time.perf_counter()
     for f in range(frames):
         r = controller.step(1.0 / FPS, values[f])[0]
-        rotations[f] = r.rotations
-        translations[f, root] = r.root_translation
-        positions[f], ball[f], feet[f] = r.positions, r.ball, r.feet
-        contacts[f], phases[f], actions[f], ball_free[f] = r.contacts, r.phases, r.actions, r.ball_free
+        recorder.append(r)
+        positions[f], feet[f], ball_free[f] = r.positions, r.feet, r.ball_free
         if progress is not None and (f + 1) % 30 == 0:
             progress(f + 1, frames)
     seconds_per_frame = (time.perf_counter() - started) / frames
-    take = Take(name=name or curves.name, skeleton=skeleton, rotations=quat.make_continuous(rotations),
-                translations=translations, fps=float(FPS), ball=ball, contacts=np.clip(contacts, 0.0, 1.0),
-                phases=phases, labels=np.clip(actions, 0.0, 1.0))
-    return Synthesis(take.validate(), positions, feet, ball_free, seconds_per_frame)
+    take = recorder.take(name or curves.name, skeleton, FPS)
+    return Synthesis(take, positions, feet, ball_free, seconds_per_frame)
 
 
 __all__ = ["Synthesis", "synthesize"]

@@ -1,18 +1,19 @@
 """A Take: one finished motion, what baking and every exporter consume.
 
 A Take is a clip plus the per-frame signals Courtside bakes beside the pose: the ball, the
-contacts, the local phases and the action labels. It comes from an offline synthesis
-(`core.synthesis`), a live recording, or an imported clip and its analysis (`from_clip`).
+contacts, the local phases and the action labels. It comes from a `TakeRecorder` fed the
+controller's step results (offline synthesis in `core.synthesis`, a live recording in Blender) or
+is read back from baked strips.
 Conventions are the Clip's: Blender axes (Z up), metres, w x y z quaternions, local rotations and
 translations per joint, the root joint's translation in world space.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from .clip import Clip
+from . import quat
 from .contacts import CONTACT_BONES
 from .errors import CourtsideError
 from .labels import LABELS
@@ -86,7 +87,50 @@ class Take:
                        labels=pick(self.labels))
 
 
-def take_from_clip(clip: Clip, analysis=None, name: str | None = None) -> Take:
+@dataclass
+class TakeRecorder:
+    """One character's motion, frame by frame, from the controller's step results.
+
+    `append(result)` keeps a copy of each frame (a `StepResult`: local rotations, root translation,
+    ball, predicted contacts, phases and action values); `take(name, skeleton, fps)` stacks them
+    into a validated Take. With `records_ball=False` the ball is recorded as unknown (NaN): a ball
+    shared by several characters is baked once, with the first character's take."""
+
+    records_ball: bool = True
+    rotations: list = field(default_factory=list)  # (J, 4) per frame
+    roots: list = field(default_factory=list)  # (3,) the root joint's translation
+    balls: list = field(default_factory=list)  # (3,)
+    contacts: list = field(default_factory=list)  # (5,)
+    phases: list = field(default_factory=list)  # (5, 2)
+    actions: list = field(default_factory=list)  # (5,)
+
+    def __len__(self) -> int:
+        return len(self.rotations)
+
+    def append(self, result) -> None:
+        self.rotations.append(np.array(result.rotations, dtype=np.float64))
+        self.roots.append(np.array(result.root_translation, dtype=np.float64))
+        self.balls.append(np.array(result.ball, dtype=np.float64) if self.records_ball else np.full(3, np.nan))
+        self.contacts.append(np.array(result.contacts, dtype=np.float64))
+        self.phases.append(np.array(result.phases, dtype=np.float64))
+        self.actions.append(np.array(result.actions, dtype=np.float64))
+
+    def take(self, name: str, skeleton: Skeleton, fps: float) -> Take:
+        """The recording as a Take: rotations sign-continuous, the other joints at their rest
+        offsets, contacts and action values clipped to 0..1. Raises a CourtsideError when empty."""
+        frames = len(self)
+        if frames == 0:
+            raise CourtsideError(f"take '{name}' is empty: nothing was recorded")
+        translations = np.repeat(skeleton.offsets[None], frames, axis=0)
+        root = int(np.flatnonzero(skeleton.parents < 0)[0])  # the controller moves the first root
+        translations[:, root] = np.stack(self.roots)
+        return Take(name=name, skeleton=skeleton, rotations=quat.make_continuous(np.stack(self.rotations)),
+                    translations=translations, fps=float(fps), ball=np.stack(self.balls),
+                    contacts=np.clip(np.stack(self.contacts), 0.0, 1.0), phases=np.stack(self.phases),
+                    labels=np.clip(np.stack(self.actions), 0.0, 1.0)).validate()
+
+
+def take_from_clip(clip, analysis=None, name: str | None = None) -> Take:
     """An imported clip as a Take; with its `core.analysis.ClipAnalysis`, its ball track, contacts,
     phases and labels come along."""
     take = Take(name=name or clip.name, skeleton=clip.skeleton, rotations=clip.rotations,
@@ -99,4 +143,4 @@ def take_from_clip(clip: Clip, analysis=None, name: str | None = None) -> Take:
     return take.validate()
 
 
-__all__ = ["Take", "take_from_clip"]
+__all__ = ["Take", "TakeRecorder", "take_from_clip"]
