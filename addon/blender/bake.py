@@ -486,13 +486,7 @@ def take_from_recording(session, index: int = 0, name: str | None = None) -> Tak
     rec = session.recordings[index] if index < len(session.recordings) else None
     if rec is None or not len(rec):
         return None
-    rotations = quat.make_continuous(np.stack(rec.rotations))
-    translations = session._translations(np.stack(rec.roots))
-    balls = np.stack(rec.balls).astype(np.float64)
-    fps = 1.0 / STEP_S  # one recorded frame per live tick
-    return Take(name=name or "live", skeleton=session.skeleton, rotations=rotations, translations=translations,
-                fps=fps, ball=balls, contacts=np.clip(np.stack(rec.contacts), 0.0, 1.0), phases=np.stack(rec.phases),
-                labels=np.clip(np.stack(rec.actions), 0.0, 1.0)).validate()
+    return rec.take(name or "live", session.skeleton, 1.0 / STEP_S)  # one recorded frame per live tick
 
 
 # -- reading back ---------------------------------------------------------------------------------------------

@@ -16,14 +16,14 @@ character starts with it, the others defend and steal it with the steal control)
 "Courtside Live Ball", and the recording keeps the ball in the first character's take only.
 The milliseconds of each part are kept (`timings`, a running mean in `mean_ms`). With `recording`
 on, every tick's result (pose, ball, predicted contacts, phases and actions) is kept per
-character; `blender.bake.take_from_recording` turns it into a Take to bake. `stop()` restores each armature's Action, pose,
+character in a `core.take.TakeRecorder`; `blender.bake.take_from_recording` turns it into a Take to bake. `stop()` restores each armature's Action, pose,
 rotation modes and the scene frame.
 """
 from __future__ import annotations
 
 import time
 from collections import deque
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import bpy
 import numpy as np
@@ -34,6 +34,7 @@ from ..core.control_mapping import Controls, GamepadMapper, KeyboardMapper, norm
 from ..core.controller import Controller
 from ..core.errors import CourtsideError
 from ..core.skeleton import Skeleton
+from ..core.take import TakeRecorder
 from . import anim, ball_object, control_rig
 from .convert import _object_transform, nearest_parents, rest_pose
 
@@ -52,22 +53,6 @@ class Character:
     gamepad_slot: int = 0
     rig: object = None
     style: str | None = None
-
-
-@dataclass
-class Recording:
-    """Per tick: local rotations (J, 4), root translation (3,), ball (3,), and the network's
-    predicted contacts (5,), phase vectors (5, 2) and action values (5,)."""
-
-    rotations: list = field(default_factory=list)
-    roots: list = field(default_factory=list)
-    balls: list = field(default_factory=list)
-    contacts: list = field(default_factory=list)
-    phases: list = field(default_factory=list)
-    actions: list = field(default_factory=list)
-
-    def __len__(self):
-        return len(self.rotations)
 
 
 @dataclass
@@ -132,7 +117,7 @@ class LiveSession:
         self.shared_ball = bool(shared_ball)
         self.pressed: set = set()
         self.recording = False
-        self.recordings: list[Recording] = []
+        self.recordings: list[TakeRecorder] = []
         self.timings = deque(maxlen=90)  # (input, controller, pose) ms per tick
         self.ticks = 0
         self.status = ""
@@ -193,7 +178,9 @@ class LiveSession:
             self.balls = [self._ball_object(None)] + [None] * (len(self.characters) - 1)
         else:
             self.balls = [self._ball_object(c.armature) for c in self.characters]
-        self.recordings = [Recording() for _ in self.characters]
+        # One shared ball is baked once, with the first character's take (unknown in the others').
+        self.recordings = [TakeRecorder(records_ball=not (self.shared_ball and i > 0))
+                           for i in range(len(self.characters))]
         self.results = self.controller.results()
         self._write(self.results)
         self.running = True
@@ -303,15 +290,8 @@ class LiveSession:
         t3 = time.perf_counter()
         self.ticks += 1
         if self.recording:
-            for i, (rec, r) in enumerate(zip(self.recordings, self.results)):
-                rec.rotations.append(np.array(r.rotations, dtype=np.float64))
-                rec.roots.append(np.array(r.root_translation, dtype=np.float64))
-                # One shared ball is baked once, with the first character's take (unknown in the others').
-                rec.balls.append(np.full(3, np.nan) if self.shared_ball and i > 0 else
-                                 np.array(r.ball, dtype=np.float64))
-                rec.contacts.append(np.array(r.contacts, dtype=np.float64))
-                rec.phases.append(np.array(r.phases, dtype=np.float64))
-                rec.actions.append(np.array(r.actions, dtype=np.float64))
+            for rec, r in zip(self.recordings, self.results):
+                rec.append(r)
         self.timings.append(((t1 - t0) * 1e3, (t2 - t1) * 1e3, (t3 - t2) * 1e3))
         return self.results
 
@@ -394,5 +374,5 @@ class LiveSession:
         return self.recording
 
 
-__all__ = ["LiveSession", "Character", "Recording", "skeleton_from_armature",
+__all__ = ["LiveSession", "Character", "skeleton_from_armature",
            "KEYBOARD", "GAMEPAD", "RIG", "SOURCES", "STEP_S", "SHARED_BALL"]
