@@ -193,13 +193,28 @@ class _Event:
         self.type, self.value = type, value
 
 
-def test_esc_while_building_the_dataset_stops_and_leaves_nothing_half_written(library, tmp_path):
-    import_library(library)
+@pytest.fixture(scope="module")
+def six_clip_library(tmp_path_factory, cmu) -> Path:
+    """Six clips: after the first is analysed, five more keep the trainer in its dataset phase
+    for seconds, so an ESC sent then lands there even when a loaded machine delays this test."""
+    folder = tmp_path_factory.mktemp("six_clips")
+    for name in (*CLIPS, "06_03.bvh", "06_04.bvh", "06_05.bvh", "06_07.bvh"):
+        shutil.copy2(cmu / name, folder / name)
+    return folder
+
+
+def test_esc_while_building_the_dataset_stops_and_leaves_nothing_half_written(six_clip_library, tmp_path):
+    import_library(six_clip_library)
     run = tmp_path / "run"
-    session = TrainingSession(clip_files(library), run, **TINY).start()
+    files = sorted(str(p) for p in six_clip_library.glob("*.bvh"))
+    session = TrainingSession(files, run, **TINY).start()
     operator = _ModalOperator(session)
     deadline = time.perf_counter() + HANG_S
-    while operator.modal(bpy.context, _Event('TIMER')) == {'PASS_THROUGH'} and session.progress.phase != "dataset":
+
+    def first_clip_analysed():
+        return any(line.startswith(f"dataset: 1/{len(files)}") for line in session.stdout_tail)
+
+    while operator.modal(bpy.context, _Event('TIMER')) == {'PASS_THROUGH'} and not first_clip_analysed():
         assert time.perf_counter() < deadline, list(session.stderr_tail)
         time.sleep(0.01)
     assert session.running and session.progress.phase == "dataset"
