@@ -5,9 +5,10 @@ import pytest
 from addon.core import quat
 from addon.core.bvh import format_bvh, read_bvh
 from addon.core.clip import clip_from_bvh
+from addon.core.errors import CourtsideError
 from addon.core.library import load_clip
 from addon.core.mirror import mirror_clip
-from addon.core.retime import frame_shift_variants, resample
+from addon.core.retime import picked_frames, resample
 from addon.core.tpose import detect_tpose
 from addon.core.units import detect_unit_scale
 
@@ -52,12 +53,17 @@ def test_every_cmu_file_has_its_tpose_at_frame_zero(cmu):
 
 def test_resample_120_to_30_with_frame_shifts(cmu):
     clip = load_clip(cmu / "06_02.bvh")
-    variants = frame_shift_variants(clip, 30.0, shifts=None)
-    assert [v.fps for v in variants] == [30.0] * 4
-    for shift, v in enumerate(variants):
+    for shift in range(4):
+        v = resample(clip, 30.0, shift)
+        assert v.fps == 30.0 and v.name.startswith("06_02@30hz")
         np.testing.assert_array_equal(v.rotations, clip.rotations[shift::4])
-        assert v.name.startswith("06_02@30hz")
-    assert len(frame_shift_variants(clip, 30.0)) == 2  # the paper's two exports by default
+        np.testing.assert_array_equal(picked_frames(clip, 30.0, shift), np.arange(clip.frames)[shift::4])
+
+
+def test_picked_frames_need_a_rate_that_divides_the_clips(cmu):
+    clip = load_clip(cmu / "06_02.bvh")
+    with pytest.raises(CourtsideError, match=r"06_02.bvh: clip rate 120.0 Hz is not a whole multiple of 50.0 Hz"):
+        picked_frames(clip, 50.0)
 
 
 def test_resample_non_integer_ratio_interpolates(cmu):

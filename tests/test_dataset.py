@@ -77,3 +77,33 @@ def test_empty_or_unlabelled_library_is_a_clear_error(cmu, tmp_path):
     write_sidecar(tmp_path / "06_02.courtside.json", {"labels": {"edited": True, "segments": []}})
     with pytest.raises(CourtsideError, match="06_02.bvh: clip has no action labels"):
         build_dataset(DatasetSettings(paths=[str(tmp_path)], require_labels=True))
+
+
+def test_each_sidecar_is_read_once_and_its_decisions_apply(cmu, tmp_path, monkeypatch):
+    """One read per clip: the builder passes the sidecar it read to load_clip (whose unit override
+    shows in the skeleton) and to the analysis (whose label edits show in the rows)."""
+    import addon.core.library as library
+    import training.dataset as dataset
+    from addon.core.labels import LABELS
+    from addon.core.sidecar import read_sidecar, write_sidecar
+
+    (tmp_path / "06_02.bvh").write_bytes((cmu / "06_02.bvh").read_bytes())
+    scale = 0.05
+    write_sidecar(tmp_path / "06_02.courtside.json",
+                  {"unit_scale": scale, "labels": {"edited": True, "segments": [{"label": "hold", "start": 0, "end": 200}]}})
+    reads = []
+
+    def counted(path):
+        reads.append(str(path))
+        return read_sidecar(path)
+
+    monkeypatch.setattr(dataset, "read_sidecar", counted)
+    monkeypatch.setattr(library, "read_sidecar", counted)
+    layout, arrays, meta = build_dataset(DatasetSettings(paths=[str(tmp_path)], mirror=False, shifts=1))
+    assert reads == [str(tmp_path / "06_02.courtside.json")]
+    plain = library.load_clip(cmu / "06_02.bvh", use_sidecar=False)
+    thigh = plain.skeleton.names.index("LeftUpLeg")
+    assert np.allclose(meta["skeleton"]["offsets"][thigh], plain.skeleton.offsets[thigh] / plain.unit_scale * scale,
+                       atol=1e-6)
+    actions = arrays["Y"][:, layout.output("root")][:, -len(LABELS):]  # the next frame's labels
+    assert (actions[:40].argmax(axis=1) == LABELS.index("hold")).all()  # 40 rows at 30 Hz: 160 source frames

@@ -22,6 +22,7 @@ from addon.core.mirror import lateral_axis, mirror_clip, reflect_vectors
 from addon.core.motion_features import (BALL_KEY_OFFSETS, KEY_OFFSETS, PHASE_KEY_OFFSETS, ball_features,
                                         control_rows, dribble_pivot, key_frames, opponent_free, phase_updates,
                                         posture, root_frames, rotate_into)
+from addon.core.retime import picked_frames, resample
 from addon.core.sidecar import file_digest, read_sidecar, sidecar_path
 
 SEQUENCE_LENGTH = 8
@@ -49,19 +50,10 @@ class ClipVariant:
     Y: np.ndarray
 
 
-def _pick(analysis: ClipAnalysis, fps: float, shift: int):
-    """Frame indices of a 30 Hz variant of the (native rate) analysis."""
-    ratio = analysis.clip.fps / fps
-    if abs(ratio - round(ratio)) > 1e-6:
-        raise CourtsideError(f"clip rate {analysis.clip.fps} Hz is not a whole multiple of {fps} Hz",
-                             analysis.clip.source)
-    return np.arange(shift, analysis.clip.frames, int(round(ratio)))
-
-
 def variant_features(analysis: ClipAnalysis, layout: FeatureLayout, fps: float, shift: int, mirrored: bool):
     """(X, G, Y) rows for one variant: frames 0 .. F-2 of the 30 Hz clip (each row predicts the next)."""
-    frames = _pick(analysis, fps, shift)
     clip = analysis.clip
+    frames = picked_frames(clip, fps, shift)  # the analysis at the frames resample keeps
     contacts = analysis.contacts[frames].astype(float)
     vectors = analysis.phases.vectors[frames]  # (F, 5, 2)
     labels = analysis.label_values[frames]
@@ -73,7 +65,7 @@ def variant_features(analysis: ClipAnalysis, layout: FeatureLayout, fps: float, 
         contacts, vectors = contacts[:, MIRROR_CONTACTS], vectors[:, MIRROR_CONTACTS]
         ball = None if ball is None else reflect_vectors(ball, axis)
         plane[axis] = -plane[axis]
-    clip = clip.with_frames(frames, fps=fps)
+    clip = resample(clip, fps, shift)
 
     def floor_at(p):
         return plane[0] * p[..., 0] + plane[1] * p[..., 1] + plane[2]
@@ -151,7 +143,7 @@ def build_dataset(settings: DatasetSettings, progress=None):
     analyses = []
     for i, path in enumerate(paths):
         sidecar = read_sidecar(sidecar_path(path, settings.sidecar_folder)) or {}
-        clip = load_clip(path, sidecar_folder=settings.sidecar_folder)
+        clip = load_clip(path, sidecar_folder=settings.sidecar_folder, sidecar=sidecar)
         analysis = analyze_clip(clip, sidecar)
         if settings.require_labels and not analysis.segments:
             raise CourtsideError("clip has no action labels", path)

@@ -77,14 +77,17 @@ def prepare_clip(clip: Clip, sidecar: dict | None = None, remove_tpose: bool = T
     return clip
 
 
-def load_clip(path, *, remove_tpose: bool = True, sidecar_folder=None, use_sidecar: bool = True) -> Clip:
-    """Read one mocap file into a prepared Clip (errors name the file and the problem)."""
+def load_clip(path, *, remove_tpose: bool = True, sidecar_folder=None, use_sidecar: bool = True,
+              sidecar: dict | None = None) -> Clip:
+    """Read one mocap file into a prepared Clip (errors name the file and the problem). Its sidecar
+    is read from beside it (or `sidecar_folder`) unless the caller passes the one it already read."""
     path = Path(path)
     if path.suffix.lower() not in MOCAP_EXTENSIONS:
         raise CourtsideError(f"unsupported file type '{path.suffix}' (core reads {', '.join(MOCAP_EXTENSIONS)})",
                              path)
     side_file = sidecar_path(path, sidecar_folder)
-    sidecar = read_sidecar(side_file) if use_sidecar else None
+    if sidecar is None and use_sidecar:
+        sidecar = read_sidecar(side_file)
     scale = (sidecar or {}).get("unit_scale")
     clip = clip_from_bvh(read_bvh(path), unit_scale=scale)
     return prepare_clip(clip, sidecar, remove_tpose, side_file)

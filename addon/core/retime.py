@@ -1,9 +1,10 @@
-"""Resampling: clips to the network's rate (30 Hz) with the paper's frame-shift variants, and takes
-to one common rate for export (`resample_take`, `common_rate`).
+"""Resampling: clips to the network's rate (30 Hz) with the paper's frame-shift variants (the
+dataset builder), and takes to one common rate for export (`resample_take`, `common_rate`).
 
 The paper downsamples 60 Hz capture to 30 Hz and exports it twice, shifted by one source frame,
-to double the data without inventing poses. For integer ratios (120 -> 30, 60 -> 30) frames are
-picked exactly; other ratios interpolate (slerp for rotations, linear for translations).
+to double the data without inventing poses. For whole-number ratios (120 -> 30, 60 -> 30) frames
+are picked exactly (`picked_frames`, which also picks a clip's analysis: contacts, labels, phases);
+other ratios interpolate (slerp for rotations, linear for translations).
 """
 from __future__ import annotations
 
@@ -17,14 +18,32 @@ from .errors import CourtsideError
 from .take import Take
 
 
+WHOLE_RATIO_TOLERANCE = 1e-6  # source frames per output frame closer than this to a whole number pick
+
+
+def _whole_ratio(source_fps: float, fps: float) -> int | None:
+    ratio = source_fps / fps
+    return int(round(ratio)) if abs(ratio - round(ratio)) < WHOLE_RATIO_TOLERANCE else None
+
+
+def picked_frames(clip: Clip, fps: float = 30.0, shift: int = 0) -> np.ndarray:
+    """The source frames of the clip at `fps` starting `shift` frames in, for a rate that divides the
+    clip's (a CourtsideError naming the clip otherwise): the frames `resample` keeps, for picking
+    per-frame data that cannot be blended (contacts, labels) at the same times."""
+    step = _whole_ratio(clip.fps, fps)
+    if step is None:
+        raise CourtsideError(f"clip rate {clip.fps} Hz is not a whole multiple of {fps} Hz", clip.source)
+    return np.arange(shift, clip.frames, step)
+
+
 def resample(clip: Clip, fps: float = 30.0, shift: int = 0) -> Clip:
     """The clip at `fps`, starting `shift` source frames in."""
     ratio = clip.fps / fps
     if ratio < 1 - 1e-9:
         raise ValueError(f"cannot upsample {clip.name} from {clip.fps} Hz to {fps} Hz")
     name = f"{clip.name}@{fps:g}hz" + (f"+{shift}" if shift else "")
-    if abs(ratio - round(ratio)) < 1e-6:
-        return clip.with_frames(np.arange(shift, clip.frames, int(round(ratio))), fps=fps, name=name)
+    if _whole_ratio(clip.fps, fps) is not None:
+        return clip.with_frames(picked_frames(clip, fps, shift), fps=fps, name=name)
     times = np.arange(shift, clip.frames - 1 + 1e-9, ratio)
     lo = np.floor(times).astype(int)
     hi = np.minimum(lo + 1, clip.frames - 1)
@@ -33,13 +52,6 @@ def resample(clip: Clip, fps: float = 30.0, shift: int = 0) -> Clip:
     trans = clip.translations[lo] * (1 - t)[:, None, None] + clip.translations[hi] * t[:, None, None]
     ball = None if clip.ball is None else clip.ball[lo] * (1 - t)[:, None] + clip.ball[hi] * t[:, None]
     return replace(clip, rotations=quat.make_continuous(rot), translations=trans, ball=ball, fps=fps, name=name)
-
-
-def frame_shift_variants(clip: Clip, fps: float = 30.0, shifts: int | None = 2) -> list[Clip]:
-    """Resampled copies shifted by 0, 1, ... source frames (`None`: every distinct shift)."""
-    ratio = max(int(round(clip.fps / fps)), 1)
-    count = ratio if shifts is None else min(shifts, ratio)
-    return [resample(clip, fps, shift) for shift in range(count)]
 
 
 # -- takes at one rate (export) ----------------------------------------------------------------------

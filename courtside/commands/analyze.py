@@ -38,7 +38,7 @@ def _analyze_one(path: Path, args):
         raise CourtsideError(f"cannot write the sidecar: {side_file.parent} is read-only "
                              "(use --sidecar-dir DIR, or --dry-run)", path)
     sidecar = read_sidecar(side_file) or new_sidecar(path)
-    clip = load_clip(path, sidecar_folder=args.sidecar_dir)
+    clip = load_clip(path, sidecar_folder=args.sidecar_dir, sidecar=sidecar)
     settings = _contact_settings(args, sidecar)
     long_clip = clip.frames > LONG_CLIP_FRAMES  # minutes of work: say which stage is running
     progress = (lambda stage: print(f"{clip.name}: {stage} ...", file=sys.stderr, flush=True)) if long_clip else None
