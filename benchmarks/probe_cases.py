@@ -227,10 +227,10 @@ kind, target, clip, mode = sys.argv[1:5]
 target = Path(target)
 if kind == "usd":
     from addon.core.library import load_clip
-    from addon.core.take import take_from_clip
+    from addon.core.take import Take
     from addon.exporters.usd_skel import write_usd
     c = load_clip(clip)
-    takes = [take_from_clip(c.with_frames(slice(0, n)), name="take") for n in (30, 60, 120)]
+    takes = [Take("take", c.skeleton, c.rotations[:n], c.translations[:n], c.fps) for n in (30, 60, 120)]
     def write(k, path): write_usd(path, [takes[k]], overwrite=True)
 else:
     from addon.core.sidecar import write_sidecar

@@ -85,10 +85,11 @@ def core_write(case):
         write_text_atomic(target, "x" * 2_000_000)
     elif case["writer"] == "usd":
         from addon.core.library import load_clip
-        from addon.core.take import take_from_clip
+        from addon.core.take import Take
         from addon.exporters.usd_skel import write_usd
 
-        write_usd(target, [take_from_clip(load_clip(case["clip"]))], overwrite=True)
+        clip = load_clip(case["clip"])
+        write_usd(target, [Take(clip.name, clip.skeleton, clip.rotations, clip.translations, clip.fps)], overwrite=True)
     elif case["writer"] == "bundle":
         from addon.core.bundle import load_bundle, save_bundle
 

@@ -25,11 +25,11 @@ from addon.core.errors import CourtsideError  # noqa: E402
 from addon.core.library import load_clip  # noqa: E402
 from addon.core.skeleton import Skeleton  # noqa: E402
 from addon.core.synthesis import synthesize  # noqa: E402
-from addon.core.take import take_from_clip  # noqa: E402
 
 pytestmark = pytest.mark.blender
 
 from blender_fixtures import CLIP, armature, bundle, library, registered  # noqa: E402,F401
+from clip_take import take_from_clip  # noqa: E402
 POSITION_M = 1e-4
 
 
@@ -371,7 +371,7 @@ addon.register()
 from pathlib import Path
 from addon.blender import bake
 from addon.core.library import load_clip
-from addon.core.take import take_from_clip
+from addon.core.take import Take
 from addon.exporters.exr_texture import read_bone_texture
 from addon.exporters.usd_skel import read_usd_world_positions
 folder = Path({folder!r})
@@ -379,8 +379,8 @@ bpy.ops.wm.read_factory_settings(use_empty=True)
 bpy.ops.courtside.import_clips(files=[{{"name": "06_02.bvh"}}], directory={library!r} + "/")
 arm = next(o for o in bpy.data.objects if o.type == 'ARMATURE')
 bpy.context.view_layer.objects.active = arm
-take = take_from_clip(load_clip({bvh!r})).with_frames(slice(0, 90))
-take.name = "first"
+clip = load_clip({bvh!r})
+take = Take("first", clip.skeleton, clip.rotations, clip.translations, clip.fps).with_frames(slice(0, 90))
 bake.bake_take(bpy.context.scene, arm, take, frame_start=1)
 out = {{"pxr": pxr.__file__}}
 out["usd"] = list(bpy.ops.courtside.export_usd(filepath=str(folder / "takes.usda"), up_axis='Y'))

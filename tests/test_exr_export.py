@@ -9,8 +9,8 @@ import pytest
 from addon.core.errors import CourtsideError
 from addon.core.library import load_clip
 from addon.core.retime import resample
-from addon.core.take import take_from_clip
 from addon.exporters.exr_texture import read_bone_texture, write_bone_texture
+from clip_take import take_from_clip
 
 
 @pytest.fixture(scope="module")

@@ -4,7 +4,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from addon.core.keyreduce import interpolate_kept, reduce_groups, reduce_keys
+from addon.core.keyreduce import reduce_groups, reduce_keys
 
 
 def max_interp_error(frames, values, kept) -> float:
@@ -34,7 +34,6 @@ def test_every_frame_within_the_bound(max_error):
     assert max_interp_error(frames, values, kept) <= max_error + 1e-12
     if max_error >= 1e-2:
         assert len(kept) < len(frames) / 2  # a smooth curve loses most keys
-    np.testing.assert_allclose(interpolate_kept(frames, values, kept)[kept], values[kept])
 
 
 def test_a_larger_error_keeps_fewer_keys():

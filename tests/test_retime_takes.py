@@ -9,7 +9,7 @@ from scipy.spatial.transform import Rotation, Slerp
 from addon.core.errors import CourtsideError
 from addon.core.library import load_clip
 from addon.core.retime import common_rate, resample_take
-from addon.core.take import take_from_clip
+from clip_take import take_from_clip
 
 
 @pytest.fixture(scope="module")

@@ -6,10 +6,19 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from addon.core.clip import pose_height
+from addon.core import quat
 from addon.core.library import load_clip
-from addon.core.skeleton import Skeleton
+from addon.core.skeleton import Skeleton, forward_kinematics
 from addon.core.units import leg_chains, standing_height
+
+
+def pose_height(skeleton: Skeleton, rotations: np.ndarray, translations: np.ndarray) -> float:
+    """Vertical extent (Z) of one pose by forward kinematics, End Sites included."""
+    g_rot, g_pos = forward_kinematics(skeleton.parents, rotations[None], translations[None])
+    has_tail = ~np.isnan(skeleton.tails[:, 0])
+    tips = g_pos[0, has_tail] + quat.rotate(g_rot[0, has_tail], skeleton.tails[has_tail])
+    z = np.concatenate([g_pos[0, :, 2], tips[:, 2]])
+    return float(z.max() - z.min())
 
 
 @pytest.mark.parametrize("name", ["06_02.bvh", "07_01.bvh", "09_01.bvh"])

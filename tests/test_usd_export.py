@@ -11,9 +11,9 @@ from addon.core.errors import CourtsideError
 from addon.core.library import load_clip
 from addon.core.retime import resample
 from addon.core.skeleton import Skeleton
-from addon.core.take import take_from_clip
 from addon.exporters.usd_skel import (BALL_RADIUS, read_usd_world_positions, usd_names, usd_validation_report,
                                       validate_usd, write_usd)
+from clip_take import take_from_clip
 
 TOLERANCE = 1e-4  # metres: 0.1 mm
 
@@ -286,9 +286,10 @@ import pxr
 from pxr import Usd
 from addon.core.library import load_clip
 from addon.core.retime import resample
-from addon.core.take import take_from_clip
+from addon.core.take import Take
 from addon.exporters.usd_skel import read_usd_world_positions, usd_validation_report, write_usd
-take = take_from_clip(resample(load_clip({bvh!r}), 30.0)).with_frames(slice(0, 60))
+clip = resample(load_clip({bvh!r}), 30.0)
+take = Take(clip.name, clip.skeleton, clip.rotations, clip.translations, clip.fps).with_frames(slice(0, 60))
 out = {{"pxr": pxr.__file__, "version": list(Usd.GetVersion())}}
 for axis in "ZY":
     path = write_usd({folder!r} + "/blender_" + axis + ".usdc", [take], up_axis=axis)

@@ -60,14 +60,6 @@ def labels_record(entry) -> dict:
 
 # -- Contacts -------------------------------------------------------------------------------------
 
-def contact_intervals(entry) -> dict:
-    try:
-        data = json.loads(entry.contacts_json or "{}")
-    except json.JSONDecodeError:
-        return {}
-    return data if isinstance(data, dict) else {}
-
-
 def contact_masks(intervals: dict, frames: int):
     """(F, 5) bool contacts in CONTACT_BONES order from sidecar-style intervals."""
     return np.stack([from_intervals(intervals.get(bone, []), frames) for bone in CONTACT_BONES], axis=1)

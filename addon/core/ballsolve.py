@@ -36,7 +36,6 @@ SHOT_HEIGHT = 1.4  # m above the floor: a hold this high ends in a shot
 SHOT_ANGLE_DEG = 52.0
 SHOT_TARGET = (4.6, 3.05)  # a free throw: rim 4.6 m ahead, 3.05 m up
 RELEASE_SPEED_MAX = 12.0
-TRANSFER_BLEND_S = 0.1
 
 
 @dataclass

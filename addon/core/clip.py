@@ -11,7 +11,7 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from . import quat
-from .bvh import BVHFile, read_bvh
+from .bvh import BVHFile
 from .errors import CourtsideError
 from .skeleton import Skeleton, forward_kinematics
 from .roles import detect_roles
@@ -82,15 +82,6 @@ def y_up_to_z_up(values: np.ndarray, quaternion: bool = False) -> np.ndarray:
     out[..., k + 1] = -values[..., k + 2]
     out[..., k + 2] = values[..., k + 1]
     return out
-
-
-def pose_height(skeleton: Skeleton, rotations: np.ndarray, translations: np.ndarray) -> float:
-    """Vertical extent (Z) of one pose, End Sites included."""
-    g_rot, g_pos = forward_kinematics(skeleton.parents, rotations[None], translations[None])
-    has_tail = ~np.isnan(skeleton.tails[:, 0])
-    tips = g_pos[0, has_tail] + quat.rotate(g_rot[0, has_tail], skeleton.tails[has_tail])
-    z = np.concatenate([g_pos[0, :, 2], tips[:, 2]])
-    return float(z.max() - z.min())
 
 
 def snap_fps(fps: float) -> float:
@@ -182,6 +173,3 @@ def _local_transforms(bvh: BVHFile, y_up: bool, scale: float):
         rotations[s:e] = rot * flips[..., None]
     return rotations, translations
 
-
-def load_bvh_clip(path, unit_scale: float | None = None) -> Clip:
-    return clip_from_bvh(read_bvh(path), unit_scale=unit_scale)

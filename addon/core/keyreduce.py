@@ -123,13 +123,4 @@ def reduce_steps(values, max_error: float) -> np.ndarray:
     return np.asarray(keep, dtype=np.int64)
 
 
-def interpolate_kept(frames, values, kept) -> np.ndarray:
-    """The values linear interpolation of the kept keys gives at every frame, (n, k): what Blender plays."""
-    frames = np.asarray(frames, dtype=np.float64)
-    values = np.asarray(values, dtype=np.float64)
-    flat = values.reshape(len(frames), -1)
-    out = np.stack([np.interp(frames, frames[kept], flat[kept, c]) for c in range(flat.shape[1])], axis=1)
-    return out.reshape(values.shape)
-
-
-__all__ = ["reduce_keys", "reduce_groups", "reduce_steps", "interpolate_kept"]
+__all__ = ["reduce_keys", "reduce_groups", "reduce_steps"]

@@ -12,8 +12,6 @@ import numpy as np
 
 from .skeleton import Skeleton
 
-SIDES = ("left", "right")
-LIMB_ROLES = ("shoulder", "upper_arm", "forearm", "hand", "upper_leg", "lower_leg", "foot", "toe")
 # Roles the motion engine needs; the posture set is derived, the rest must be found.
 REQUIRED_ROLES = ("hips", "head", "left_hand", "right_hand", "left_foot", "right_foot")
 

@@ -130,17 +130,4 @@ class TakeRecorder:
                     labels=np.clip(np.stack(self.actions), 0.0, 1.0)).validate()
 
 
-def take_from_clip(clip, analysis=None, name: str | None = None) -> Take:
-    """An imported clip as a Take; with its `core.analysis.ClipAnalysis`, its ball track, contacts,
-    phases and labels come along."""
-    take = Take(name=name or clip.name, skeleton=clip.skeleton, rotations=clip.rotations,
-                translations=clip.translations, fps=clip.fps, ball=clip.ball)
-    if analysis is not None:
-        take.ball = analysis.ball if analysis.ball is not None else clip.ball
-        take.contacts = analysis.contacts.astype(np.float32)
-        take.phases = analysis.phases.vectors
-        take.labels = analysis.label_values
-    return take.validate()
-
-
-__all__ = ["Take", "TakeRecorder", "take_from_clip"]
+__all__ = ["Take", "TakeRecorder"]
