@@ -19,7 +19,7 @@ REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
 from addon.core.bundle import load_bundle  # noqa: E402
-from addon.core.network import forward  # noqa: E402
+from addon.core.runtime.network import forward  # noqa: E402
 
 
 def main() -> int:

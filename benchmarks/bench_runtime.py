@@ -9,7 +9,7 @@ time, stopped at the end). In each, every thread count in `--threads` is measure
 OpenBLAS (`core.blas_threads`) and torch (`torch.set_num_threads`) set alike.
 
 1. Paper-size network (8 experts, 512 hidden, 734 + 130 -> 588; random weights, the same for
-   both): per-frame time for 1 character (numpy `controller.Runtime`, `core.network.forward`,
+   both): per-frame time for 1 character (numpy `runtime.network.Runtime`, `runtime.network.forward`,
    torch eager `training.model.MixtureOfExperts` under inference_mode, and torch the reference's
    way: blend the expert weights by the gating output, then a normal layer); 10 characters: one
    batched numpy pass against 10 sequential torch calls and against torch's own batched call;
@@ -42,9 +42,11 @@ sys.path.insert(0, str(REPO / "benchmarks"))
 
 from cpu_load import conditions, cpu_load, machine_load  # noqa: E402
 
-from addon.core import blas_threads, network  # noqa: E402
+from addon.core import blas_threads  # noqa: E402
+from addon.core.runtime import network  # noqa: E402
 from addon.core.bundle import Bundle  # noqa: E402
-from addon.core.controller import Controller, Runtime  # noqa: E402
+from addon.core.runtime.controller import Controller  # noqa: E402
+from addon.core.runtime.network import Runtime  # noqa: E402
 from addon.core.features import FeatureLayout  # noqa: E402
 
 
@@ -322,7 +324,7 @@ def main(argv=None) -> int:
 
     rows = [
         ("1 character", "numpy Runtime", lambda: runtime.forward(x1, g1), 1),
-        ("1 character", "numpy core.network.forward", lambda: network.forward(bundle, x1, g1), 1),
+        ("1 character", "numpy runtime.network.forward", lambda: network.forward(bundle, x1, g1), 1),
         ("1 character", "torch eager (all experts, mixed)", torch_one, 1),
         ("1 character", "torch eager, reference blend", torch_one_reference, 1),
         ("10 characters", "numpy Runtime, one batched pass", lambda: runtime.forward(x10, g10), 10),
@@ -338,7 +340,7 @@ def main(argv=None) -> int:
     default = skeleton = None
     if Path(args.model).is_file():
         from addon.core.bundle import load_bundle
-        from addon.core.controller import skeleton_for_bundle
+        from addon.core.runtime.rig import skeleton_for_bundle
 
         default = load_bundle(Path(args.model))
         skeleton = skeleton_for_bundle(default)

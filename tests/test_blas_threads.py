@@ -15,9 +15,10 @@ REPO = Path(__file__).resolve().parents[1]
 if str(REPO) not in sys.path:
     sys.path.insert(0, str(REPO))
 
-from addon.core import blas_threads, network  # noqa: E402
+from addon.core import blas_threads  # noqa: E402
+from addon.core.runtime import network  # noqa: E402
 from addon.core.bundle import Bundle  # noqa: E402
-from addon.core.controller import Runtime  # noqa: E402
+from addon.core.runtime.network import Runtime  # noqa: E402
 from addon.core.features import FeatureLayout  # noqa: E402
 
 DEFAULT_MODEL = REPO / "presets" / "models" / "default.npz"

@@ -115,7 +115,7 @@ def test_two_armatures_share_one_ball_and_a_steal_moves_it(armature, bundle):
     bpy.context.view_layer.update()
     session = LiveSession(bundle, [armature, second], shared_ball=True).start()
     assert session.shared_ball and session.controller.shared_ball and session.owner() == 0
-    roots = session.controller.root_pos
+    roots = session.controller.state.root_pos
     assert np.linalg.norm(roots[1, :2] - roots[0, :2]) == pytest.approx(0.8, abs=0.05)
     ball = bpy.data.objects[live_session.SHARED_BALL]
     assert [b for b in session.balls if b is not None] == [ball]

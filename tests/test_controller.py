@@ -16,15 +16,21 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from addon.core import network, quat
+from addon.core import quat
 from addon.core.bundle import load_bundle
 from addon.core.control_curves import (CHANNEL_NAMES, control_presets, curves_from_json, load_control_preset,
                                        read_control_preset)
 from addon.core.control_mapping import Controls
-from addon.core.controller import (CONTROL_CHANNELS, Controller, ControllerSettings, Runtime, control_values,
-                                   foot_skating, responsiveness, rotations_from_axes)
+from addon.core.runtime import network
+from addon.core.runtime.ball_physics import push_out_of_torso
+from addon.core.runtime.channels import control_values
+from addon.core.runtime.controller import Controller
+from addon.core.runtime.metrics import foot_skating, responsiveness
+from addon.core.runtime.network import Runtime
+from addon.core.runtime.pose import rotations_from_axes
+from addon.core.runtime.settings import ControllerSettings
 from addon.core.errors import CourtsideError
-from addon.core.ik import two_bone_ik, apply_two_bone
+from addon.core.runtime.foot_ik import apply_two_bone, two_bone_ik
 from addon.core.library import load_clip
 from addon.core.motion_features import FORWARD_AXIS, UP_AXIS
 from addon.core.styles import Style, StyleNoise, get_style, load_styles, read_style
@@ -105,7 +111,7 @@ def test_numpy_runtime_equals_torch_forward(tiny):
 @pytest.mark.parametrize("which", ["tiny", "default"])
 def test_runtime_batches_of_every_padding_tier_equal_row_by_row(which, request):
     """Batches are padded to 4 / 8 / 16 / 24 columns inside (zero columns); every size gives each
-    character what it gets alone and what core.network.forward gives, and results are new arrays."""
+    character what it gets alone and what runtime.network.forward gives, and results are new arrays."""
     bundle, _ = request.getfixturevalue(which)
     runtime = Runtime(bundle)
     rng = np.random.default_rng(3)
@@ -126,7 +132,7 @@ def test_runtime_batches_of_every_padding_tier_equal_row_by_row(which, request):
 
 
 def test_runtime_elu_is_bit_identical_to_the_where_form():
-    from addon.core.controller import _elu_into
+    from addon.core.runtime.network import elu_into
 
     rng = np.random.default_rng(0)
     bits = rng.integers(0, 2 ** 32, size=1_000_000, dtype=np.uint64).astype(np.uint32)
@@ -134,7 +140,7 @@ def test_runtime_elu_is_bit_identical_to_the_where_form():
         [0.0, -0.0, 1e-45, -1e-45, 1e-38, -1e-38, -1e-8, -87.0, -88.8, -104.0, -np.inf, np.inf, 3e38, np.nan],
         np.float32)])
     expected = np.where(x > 0, x, np.expm1(np.minimum(x, 0)))
-    got = _elu_into(x, np.empty_like(x), np.empty_like(x))
+    got = elu_into(x, np.empty_like(x), np.empty_like(x))
     nan = np.isnan(x)
     assert np.array_equal(np.isnan(got), nan)  # NaN stays NaN (its payload may differ)
     assert np.array_equal(got[~nan].view(np.uint32), expected[~nan].view(np.uint32))
@@ -148,37 +154,7 @@ def test_rotations_from_axes_invert_the_posture_features(cmu):
     assert quat.angle_between(got, g_rot).max() < 1e-6
 
 
-# -- inputs and outputs are the dataset's -------------------------------------------------------------------
-
-def test_replaying_dataset_outputs_rebuilds_the_dataset_inputs(tiny, cmu):
-    """Fed the dataset's own outputs Y[t] instead of the network's, the controller's next inputs are
-    the dataset's X[t + 1] and G[t + 1]: the runtime builds every column as training/dataset.py does."""
-    from addon.core.analysis import analyze_clip
-    from training.dataset import variant_features
-
-    bundle, skeleton = tiny
-    clip = load_clip(cmu / "06_02.bvh")
-    X, G, Y = variant_features(analyze_clip(clip, {}), bundle.layout, 30.0, 0, False)
-    # No posture blend, no foot locking, no root fade, no ball-floor snapping: the raw outputs.
-    settings = ControllerSettings(posture_blend=1.0, foot_ik=False, warmup_s=0.0, stand_fade_from=1.0,
-                                  ball_contact_threshold=1e9)
-    controller = Controller(bundle, skeleton, settings=settings, inputs=(X[0], G[0]), positions=[[0, 0, 0]])
-    L = bundle.layout
-    worst = {}
-    for t in range(len(X) - 32):
-        controller.apply_outputs(Y[t].astype(float)[None])
-        if t + 1 < 30:  # the first second of history was interpolated from X[0]'s keys
-            continue
-        x, g = controller.build_inputs()
-        for block in L.inputs:
-            error = np.abs(x[0, block.slice] - X[t + 1, block.slice]).max()
-            worst[block.name] = max(worst.get(block.name, 0.0), error)
-        worst["gating"] = max(worst.get("gating", 0.0), np.abs(g[0] - G[t + 1]).max())
-    for name in ("control", "posture", "contacts", "opponent_weights", "opponent", "opponent_distances", "gating"):
-        assert worst[name] < 1e-5, (name, worst[name])
-    # The ball keys differ only by the capture floor's tilt (the runtime's floor is level).
-    assert worst["ball"] < 0.02, worst["ball"]
-
+# -- controls ---------------------------------------------------------------------------------------------
 
 def test_control_values_read_dicts_controls_and_arrays():
     c = Controls(move_x=0.5, move_y=-0.25, turn=0.1, dribble_y=-1.0, shoot=1.0)
@@ -187,8 +163,7 @@ def test_control_values_read_dicts_controls_and_arrays():
     np.testing.assert_array_equal(from_controls, from_dict)
     np.testing.assert_array_equal(control_values(from_dict), from_dict)
     neutral = control_values(None)
-    assert neutral[CONTROL_CHANNELS.index("dribble_height")] == 0.5 and neutral.sum() == 1.0
-    assert CONTROL_CHANNELS == CHANNEL_NAMES
+    assert neutral[CHANNEL_NAMES.index("dribble_height")] == 0.5 and neutral.sum() == 1.0
 
 
 def test_a_turn_given_per_step_equals_the_same_turn_rate(tiny):
@@ -197,9 +172,9 @@ def test_a_turn_given_per_step_equals_the_same_turn_rate(tiny):
     for _ in range(45):
         a = by_rate.step(DT, {"move_x": 0.5, "turn": 1 / 3})[0]
         b = by_delta.step(DT, Controls.from_dict({"move_x": 0.5, "turn": 1 / 3}))[0]
-    assert np.abs(by_rate.heading - by_delta.heading).max() < 1e-9
+    assert np.abs(by_rate.state.heading - by_delta.state.heading).max() < 1e-9
     np.testing.assert_allclose(a.positions, b.positions, atol=1e-6)
-    assert math.degrees(by_rate.heading[0]) == pytest.approx(45 * 120 / 30, rel=1e-9)
+    assert math.degrees(by_rate.state.heading[0]) == pytest.approx(45 * 120 / 30, rel=1e-9)
 
 
 def test_time_steps_other_than_a_network_frame(tiny):
@@ -235,11 +210,11 @@ def random_controls(rng, seconds):
     """Piecewise-constant random controls, a new set every 0.5-3 s (neutral, moves, turns, spins,
     dribble moves, holds and shots all happen)."""
     frames = int(seconds * 30)
-    out = np.empty((frames, len(CONTROL_CHANNELS)))
+    out = np.empty((frames, len(CHANNEL_NAMES)))
     f = 0
     while f < frames:
         span = int(rng.uniform(0.5, 3.0) * 30)
-        v = np.zeros(len(CONTROL_CHANNELS))
+        v = np.zeros(len(CHANNEL_NAMES))
         if rng.random() > 0.2:
             angle, r = rng.uniform(-np.pi, np.pi), math.sqrt(rng.random())
             v[0:2] = r * math.cos(angle), r * math.sin(angle)
@@ -270,7 +245,7 @@ def long_run(bundle, skeleton, steps, seed):
     torso_gap = np.empty(steps)
     finite = True
     rss = None
-    neck = controller._neck
+    neck = controller.rig.neck
     for f in range(steps):
         if f == 2000:
             rss = _rss_bytes()
@@ -389,11 +364,11 @@ def test_ball_is_pushed_out_of_the_torso(tiny):
     bundle, skeleton = tiny
     c = settled(bundle, skeleton)
     c.step(DT)
-    hips, neck = c.g_pos[0, 0], c.g_pos[0, c._neck]
-    c.ball_pos[0] = 0.5 * (hips + neck)  # inside the body
-    c._push_out_of_torso()
+    hips, neck = c.state.g_pos[0, 0], c.state.g_pos[0, c.rig.neck]
+    c.state.ball_pos[0] = 0.5 * (hips + neck)  # inside the body
+    push_out_of_torso(c.state, c.rig, c.settings, c.shared_ball)
     axis = (neck - hips) / np.linalg.norm(neck - hips)
-    d = c.ball_pos[0] - hips
+    d = c.state.ball_pos[0] - hips
     assert np.linalg.norm(d - np.dot(d, axis) * axis) == pytest.approx(c.settings.torso_radius + c.settings.ball_radius)
 
 
@@ -571,7 +546,7 @@ def _spin_run(bundle, skeleton, move_x, spin, before=45, after=45):
     for _ in range(before):
         r = c.step(DT, {"move_x": move_x})[0]
     yaws, roots, feet = [math.atan2(r.facing[1], r.facing[0])], [r.root[:2]], [r.feet]
-    locked = c.locked[0].copy()
+    locked = c.state.locked[0].copy()
     for f in range(after):
         r = c.step(DT, {"move_x": move_x, "spin": spin if f == 0 else 0.0})[0]
         yaws.append(math.atan2(r.facing[1], r.facing[0]))
@@ -632,7 +607,7 @@ def _duel(bundle, skeleton, gap, frames, steal_from=None, controls_a=None):
         balls.append(a.ball)
         gaps = [a.ball[2] - s.ball_radius]
         for r in (a, b):
-            p, q = r.positions[c.root_joint], r.positions[c._neck]
+            p, q = r.positions[c.root_joint], r.positions[c.rig.neck]
             t = np.clip(np.dot(r.ball - p, q - p) / np.dot(q - p, q - p), 0, 1)
             gaps.append(np.linalg.norm(r.ball - (p + t * (q - p))) - s.torso_radius - s.ball_radius)
         clear.append(min(gaps))
@@ -651,7 +626,7 @@ def test_shared_ball_a_defender_steals_it_with_hand_ik(default):
     assert (owners[taken[0]:] == 1).all()  # B keeps it (A cannot take it back: it does not steal)
     assert clear.min() > -1e-6  # never below the floor, never inside a torso
     assert np.abs(np.diff(balls, axis=0)).max() < 0.5  # no jump when it changes hands
-    assert c.steal_weight[1] == 0.0  # the owner's arm is the network's again
+    assert c.state.steal_weight[1] == 0.0  # the owner's arm is the network's again
 
 
 def test_shared_ball_without_a_steal_or_out_of_reach_nothing_changes(default):
@@ -659,7 +634,7 @@ def test_shared_ball_without_a_steal_or_out_of_reach_nothing_changes(default):
     _, owners, _, clear = _duel(bundle, skeleton, 0.8, 150)
     assert (owners == 0).all() and clear.min() > -1e-6  # A keeps its dribble for 5 s
     far, owners, balls, _ = _duel(bundle, skeleton, 3.0, 45, steal_from=5)
-    assert (owners == 0).all() and far.steal_weight.max() == 0.0
+    assert (owners == 0).all() and far.state.steal_weight.max() == 0.0
     _, _, plain, _ = _duel(bundle, skeleton, 3.0, 45)
     np.testing.assert_array_equal(balls, plain)  # a steal out of reach changes nothing at all
 

@@ -15,9 +15,11 @@ import numpy as np
 import pytest
 
 from addon.core.bundle import Bundle, load_bundle
-from addon.core.control_curves import CHANNELS
+from addon.core.runtime.channels import CHANNELS
 from addon.core.control_mapping import Controls
-from addon.core.controller import CONTROL_CHANNELS, MAX_STEP_S, Controller, Runtime, sanitise_controls
+from addon.core.runtime.channels import CHANNEL_NAMES, MAX_STEP_S, sanitise_controls
+from addon.core.runtime.controller import Controller
+from addon.core.runtime.network import Runtime
 
 REPO = Path(__file__).resolve().parents[1]
 DEFAULT = REPO / "presets" / "models" / "default.npz"
@@ -46,16 +48,16 @@ def finite(result) -> bool:
 
 def test_sanitise_controls_against_the_channel_table():
     rng = np.random.default_rng(0)
-    low = np.array([CHANNELS[c][0] for c in CONTROL_CHANNELS])
-    high = np.array([CHANNELS[c][1] for c in CONTROL_CHANNELS])
-    inside = low + rng.random((200, len(CONTROL_CHANNELS))) * (high - low)
+    low = np.array([CHANNELS[c][0] for c in CHANNEL_NAMES])
+    high = np.array([CHANNELS[c][1] for c in CHANNEL_NAMES])
+    inside = low + rng.random((200, len(CHANNEL_NAMES))) * (high - low)
     inside[0], inside[1] = low, high
     inside[2, :2] = -0.0
     out = sanitise_controls(inside)
     assert out.tobytes() == inside.tobytes()  # in range: bit for bit (signed zeros too)
-    for k, channel in enumerate(CONTROL_CHANNELS):
+    for k, channel in enumerate(CHANNEL_NAMES):
         for value in BAD + (-1e308, 2.0, -2.0, 0.25):
-            row = np.array([[CHANNELS[c][2] for c in CONTROL_CHANNELS]])
+            row = np.array([[CHANNELS[c][2] for c in CHANNEL_NAMES]])
             row[0, k] = value
             got = sanitise_controls(row)
             assert got[0, k] == expected_value(channel, value), (channel, value)
@@ -73,7 +75,7 @@ def _run(bundle, bad_controls, bad_steps, normal_steps):
 
 @pytest.mark.parametrize("bad_steps", [1, 30], ids=["one step", "one second"])
 def test_nan_and_inf_in_every_channel_give_the_sanitised_motion(bundle, bad_steps):
-    cases = [(channel, value) for channel in CONTROL_CHANNELS for value in BAD]
+    cases = [(channel, value) for channel in CHANNEL_NAMES for value in BAD]
     bad = [dict(NORMAL, **{channel: value}) for channel, value in cases]
     clean = [dict(NORMAL, **{channel: expected_value(channel, value)}) for channel, value in cases]
     controller, got = _run(bundle, bad, bad_steps, 30)
@@ -93,7 +95,7 @@ def test_bad_turn_deltas_and_time_steps(bundle):
     c = Controller(bundle)
     for delta in BAD + (-1e308,):
         r = c.step(DT, Controls(move_x=0.5, turn=0.2, turn_delta=delta))[0]
-        assert finite(r) and np.isfinite(c.pending_turn).all() and np.isfinite(c.heading).all()
+        assert finite(r) and np.isfinite(c.state.pending_turn).all() and np.isfinite(c.state.heading).all()
     frame = c.frame
     for dt in (math.nan, math.inf, -math.inf, -1.0, 0.0):
         assert c.step(dt, NORMAL)[0].frame == frame  # no time passes
@@ -107,8 +109,8 @@ def test_a_poisoned_state_is_restored_and_the_motion_goes_on(bundle):
     poisoned, twin = Controller(bundle), Controller(bundle)
     for _ in range(20):
         poisoned.step(DT, NORMAL), twin.step(DT, NORMAL)
-    poisoned.posture[0, 2, 0, 1] = math.nan  # as if a step had left a NaN behind
-    poisoned.traj[0, 45, 4] = math.inf
+    poisoned.state.posture[0, 2, 1] = math.nan  # as if a step had left a NaN behind
+    poisoned.state.traj[0, 45, 4] = math.inf
     r = poisoned.step(DT, NORMAL)[0]
     assert finite(r) and r.recoveries == 1 and poisoned.recoveries.tolist() == [1]
     # Restored to the state before that frame: from here it is the twin, one frame behind.
@@ -146,7 +148,7 @@ def test_shared_ball_recovery_keeps_one_ball(bundle):
     c = Controller(bundle, characters=2, positions=[[0, 0, 0], [1.5, 0, 0]], shared_ball=True)
     for _ in range(5):
         before = c.step(DT, [NORMAL, {}])
-    c.posture[1, 0, 0, 0] = math.nan
+    c.state.posture[1, 0, 0] = math.nan
     a, b = c.step(DT, [NORMAL, {}])
     assert finite(a) and finite(b) and c.recoveries.tolist() == [0, 1]
     np.testing.assert_array_equal(a.ball, b.ball)

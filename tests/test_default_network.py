@@ -2,7 +2,7 @@
 import numpy as np
 
 from addon.core.bundle import load_bundle
-from addon.core.network import forward
+from addon.core.runtime.network import forward
 from pathlib import Path
 
 from training.dataset import DatasetSettings, build_dataset

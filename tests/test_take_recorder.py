@@ -84,7 +84,7 @@ def test_synthesis_records_the_controller_frames():
     try:
         from addon.core.runtime.controller import Controller
     except ImportError:
-        from addon.core.controller import Controller
+        from addon.core.runtime.controller import Controller
     bundle = load_bundle(shipped_folder("models") / "default.npz")
     curves = load_control_preset("showcase")
     s = synthesize(bundle, curves, 1.0)

@@ -17,7 +17,7 @@ import numpy as np
 import pytest
 import torch
 
-from addon.core import network
+from addon.core.runtime import network
 from addon.core.bundle import load_bundle
 from addon.core.errors import CourtsideError
 from addon.core.features import KEYS, PAST_KEYS, PHASE_KEYS, FeatureLayout, advance_phases

@@ -16,17 +16,17 @@ import numpy as np
 
 from addon.core.analysis import ClipAnalysis, analyze_clip
 from addon.core.errors import CourtsideError
-from addon.core.features import FeatureLayout
+from addon.core.features import PAST_KEYS, FeatureLayout
 from addon.core.library import find_mocap, load_clip
 from addon.core.mirror import lateral_axis, mirror_clip, reflect_vectors
 from addon.core.motion_features import (BALL_KEY_OFFSETS, KEY_OFFSETS, PHASE_KEY_OFFSETS, ball_features,
-                                        control_rows, dribble_pivot, key_frames, opponent_free, phase_updates,
-                                        posture, root_frames, rotate_into)
+                                        ball_outputs, control_rows, dribble_pivot, key_frames, phase_updates,
+                                        posture, root_frames, root_outputs)
+from addon.core.runtime.encode import assemble, opponent_free
 from addon.core.retime import picked_frames, resample
 from addon.core.sidecar import file_digest, read_sidecar, sidecar_path
 
 SEQUENCE_LENGTH = 8
-MIRROR_CONTACTS = [1, 0, 3, 2, 4]  # left/right feet and hands swap, the ball stays
 
 
 @dataclass
@@ -62,7 +62,8 @@ def variant_features(analysis: ClipAnalysis, layout: FeatureLayout, fps: float, 
     if mirrored:
         axis = lateral_axis(clip.skeleton, clip.mirror_pairs)
         clip = mirror_clip(clip)
-        contacts, vectors = contacts[:, MIRROR_CONTACTS], vectors[:, MIRROR_CONTACTS]
+        swap = layout.mirrored_contacts  # left/right feet and hands swap, the ball stays
+        contacts, vectors = contacts[:, swap], vectors[:, swap]
         ball = None if ball is None else reflect_vectors(ball, axis)
         plane[axis] = -plane[axis]
     clip = resample(clip, fps, shift)
@@ -85,29 +86,18 @@ def variant_features(analysis: ClipAnalysis, layout: FeatureLayout, fps: float, 
 
     control = control_rows(root, velocity, pivot, momentum, labels, key_frames(n, KEY_OFFSETS), now)
     ball_in = ball_features(root, ball_track, fps, key_frames(n, BALL_KEY_OFFSETS), now)
-    contacts_in = contacts[key_frames(n, BALL_KEY_OFFSETS)]
     opp_w, opp, opp_d = opponent_free(n, len(bones))
-    X = np.concatenate([control.reshape(n, -1), posture(g_rot, g_pos, bones, root, fps).reshape(n, -1),
-                        ball_in.reshape(n, -1), contacts_in.reshape(n, -1), opp_w, opp, opp_d], axis=1)
-    G = vectors[key_frames(n, KEY_OFFSETS)].reshape(n, -1)
+    X = assemble(layout.inputs, n, control=control, posture=posture(g_rot, g_pos, bones, root, fps), ball=ball_in,
+                 contacts=contacts[key_frames(n, BALL_KEY_OFFSETS)], opponent_weights=opp_w, opponent=opp,
+                 opponent_distances=opp_d)
+    G = assemble(layout.gating, n, phases=vectors[key_frames(n, KEY_OFFSETS)])
 
-    # Outputs: frame t + 1 (the root's delta relative to frame t, the rest in frame t + 1's root).
-    delta = root.to_local(now, root.position[nxt])[:, :2]
-    dyaw = np.arctan2(np.sin(root.yaw[nxt] - root.yaw), np.cos(root.yaw[nxt] - root.yaw))
-    root_out = np.column_stack([
-        delta, dyaw,
-        rotate_into(root.facing[nxt], velocity[nxt]),
-        np.column_stack([rotate_into(root.facing[nxt], pivot[nxt, :2]), pivot[nxt, 2]]),
-        np.column_stack([rotate_into(root.facing[nxt], momentum[nxt, :2]), momentum[nxt, 2]]),
-        labels[nxt],
-    ])
-    future = control_rows(root, velocity, pivot, momentum, labels, key_frames(n, KEY_OFFSETS[7:] + 1), nxt)
-    posture_out = posture(g_rot, g_pos, bones, root, fps, reference=nxt)
-    ball_out = ball_features(root, ball_track, fps, nxt[:, None], nxt)[:, 0]
-    ball_out = np.concatenate([ball_out, np.zeros((n, 6))], axis=1)  # ball spin is not captured
-    phases_out = phase_updates(vectors, key_frames(n, PHASE_KEY_OFFSETS))
-    Y = np.concatenate([root_out, future.reshape(n, -1), posture_out.reshape(n, -1), ball_out, contacts[nxt],
-                        phases_out.reshape(n, -1)], axis=1)
+    # Outputs: frame t + 1 (the root's step relative to frame t, the rest in frame t + 1's root).
+    future = control_rows(root, velocity, pivot, momentum, labels, key_frames(n, KEY_OFFSETS[PAST_KEYS + 1:] + 1), nxt)
+    Y = assemble(layout.outputs, n, root=root_outputs(root, velocity, pivot, momentum, labels, now, nxt),
+                 future_control=future, posture=posture(g_rot, g_pos, bones, root, fps, reference=nxt),
+                 ball=ball_outputs(root, ball_track, fps, nxt), contacts=contacts[nxt],
+                 phase_updates=phase_updates(vectors, key_frames(n, PHASE_KEY_OFFSETS)))
     rows = slice(0, n - 1)  # the last frame has no next frame
     assert X.shape[1] == layout.input_size and G.shape[1] == layout.gating_size and Y.shape[1] == layout.output_size
     return X[rows].astype(np.float32), G[rows].astype(np.float32), Y[rows].astype(np.float32)

@@ -31,7 +31,7 @@ import numpy as np
 from ..core import blas_threads
 from ..core.bonespace import pose_basis
 from ..core.control_mapping import Controls, GamepadMapper, KeyboardMapper, normalise_keys
-from ..core.controller import Controller
+from ..core.runtime.controller import Controller
 from ..core.errors import CourtsideError
 from ..core.skeleton import Skeleton
 from ..core.take import TakeRecorder

@@ -9,7 +9,7 @@ with Courtside or the same in a user folder:
               {"time": 1.0, "move_x": 0.6, "dribble_y": -0.8},
               {"time": 2.0, "dribble_y": 0.8}]}
 
-Every key has a `time` in seconds (non-decreasing) and any of the CHANNELS below. Each channel is
+Every key has a `time` in seconds (non-decreasing) and any of the channels below (the table is `core.runtime.channels.CHANNELS`). Each channel is
 interpolated linearly between the keys that set it, and held before its first and after its last
 key; a channel no key sets keeps its neutral value. Two keys of one channel at the same time make
 a step. Values (the conventions of `core.control_mapping.Controls`):
@@ -34,28 +34,13 @@ from pathlib import Path
 import numpy as np
 
 from .errors import CourtsideError
+from .features import FPS
 from .jsonfile import json_files, read_json
 from .presets import shipped_folder
+from .runtime.channels import CHANNEL_NAMES, CHANNELS, NEUTRAL
 
 PRESETS = shipped_folder("controls")
 
-# name -> (low, high, neutral)
-CHANNELS = {
-    "move_x": (-1.0, 1.0, 0.0),
-    "move_y": (-1.0, 1.0, 0.0),
-    "turn": (-1.0, 1.0, 0.0),
-    "sprint": (0.0, 1.0, 0.0),
-    "spin": (-1.0, 1.0, 0.0),
-    "dribble_x": (-1.0, 1.0, 0.0),
-    "dribble_y": (-1.0, 1.0, 0.0),
-    "dribble_height": (0.0, 1.0, 0.5),
-    "dribble_frequency": (0.0, 1.0, 0.5),
-    "hold": (0.0, 1.0, 0.0),
-    "shoot": (0.0, 1.0, 0.0),
-    "steal": (0.0, 1.0, 0.0),
-}
-CHANNEL_NAMES = tuple(CHANNELS)
-NEUTRAL = {name: spec[2] for name, spec in CHANNELS.items()}
 MAX_DURATION_S = 3600.0
 
 
@@ -85,7 +70,7 @@ class ControlCurves:
                 out[:, k] = NEUTRAL[name]
         return out
 
-    def frames(self, fps: float = 30.0, seconds: float | None = None) -> np.ndarray:
+    def frames(self, fps: float = FPS, seconds: float | None = None) -> np.ndarray:
         """Values at every frame of `seconds` (default: the duration) at `fps`, (F, channels)."""
         seconds = self.duration if seconds is None else seconds
         count = max(int(round(seconds * fps)), 1)

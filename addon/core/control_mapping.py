@@ -27,6 +27,9 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field, fields, replace
 
+from .features import FRAME_S
+from .runtime.channels import NEUTRAL
+
 # A turn value of 1 turns the heading at this rate (rad/s); `Controls.turn_delta` is the turn of
 # one step in radians. A full roll of the stick turns the heading by a full circle, spread over
 # as many steps as this rate needs.
@@ -103,7 +106,7 @@ class Controls:
     dribble_frequency      0..1  0 = slowest, 0.5 = typical, 1 = fastest
     hold, shoot, steal     0..1  buttons (hold also catches a pass)
 
-    The names and ranges are those of `core.control_curves.CHANNELS` (plus turn_delta), so a
+    The names and ranges are those of `core.runtime.channels.CHANNELS` (plus turn_delta), so a
     keyed performance and a live pad drive the controller the same way.
     """
 
@@ -115,8 +118,8 @@ class Controls:
     spin: float = 0.0
     dribble_x: float = 0.0
     dribble_y: float = 0.0
-    dribble_height: float = 0.5
-    dribble_frequency: float = 0.5
+    dribble_height: float = NEUTRAL["dribble_height"]
+    dribble_frequency: float = NEUTRAL["dribble_frequency"]
     hold: float = 0.0
     shoot: float = 0.0
     steal: float = 0.0
@@ -137,7 +140,7 @@ class Controls:
         return {f.name: getattr(self, f.name) for f in fields(self)}
 
     @classmethod
-    def from_dict(cls, values: dict, dt: float = 1.0 / 30.0) -> "Controls":
+    def from_dict(cls, values: dict, dt: float = FRAME_S) -> "Controls":
         """From a dict of channel values (e.g. `ControlCurves.sample`); unknown keys are ignored,
         missing ones neutral; turn_delta follows from turn when it is not given."""
         known = {f.name for f in fields(cls)}
@@ -175,8 +178,8 @@ class MappingMemory:
 
     stick_angle: float | None = None     # left stick direction at the previous step (rad)
     pending_turn: float = 0.0            # rolled but not yet applied (rad)
-    dribble_height: float = 0.5
-    dribble_frequency: float = 0.5
+    dribble_height: float = NEUTRAL["dribble_height"]
+    dribble_frequency: float = NEUTRAL["dribble_frequency"]
     interaction: tuple = (0.0, 0.0)      # last interaction vector (held while the stick is pressed)
 
 
@@ -238,7 +241,7 @@ def _latch_dribble(memory: MappingMemory, dx: float, dy: float, dt: float, confi
     return height, frequency
 
 
-def map_gamepad(state: GamepadState, memory: MappingMemory | None = None, dt: float = 1.0 / 30.0,
+def map_gamepad(state: GamepadState, memory: MappingMemory | None = None, dt: float = FRAME_S,
                 config: MappingConfig = MappingConfig(), relative_yaw: float = 0.0) -> tuple:
     """(Controls, MappingMemory) for one step of dt seconds.
 
@@ -313,7 +316,7 @@ def normalise_keys(pressed) -> frozenset:
     return frozenset(out)
 
 
-def map_keyboard(pressed, memory: MappingMemory | None = None, dt: float = 1.0 / 30.0,
+def map_keyboard(pressed, memory: MappingMemory | None = None, dt: float = FRAME_S,
                  config: MappingConfig = MappingConfig(), relative_yaw: float = 0.0) -> tuple:
     """(Controls, MappingMemory) from the set of held key names (see KEYBOARD_LAYOUT)."""
     memory = memory or MappingMemory()
@@ -359,7 +362,7 @@ class GamepadMapper:
     config: MappingConfig = MappingConfig()
     memory: MappingMemory = field(default_factory=MappingMemory)
 
-    def step(self, state: GamepadState, dt: float = 1.0 / 30.0, relative_yaw: float = 0.0) -> Controls:
+    def step(self, state: GamepadState, dt: float = FRAME_S, relative_yaw: float = 0.0) -> Controls:
         controls, self.memory = map_gamepad(state, self.memory, dt, self.config, relative_yaw)
         return controls
 
@@ -371,7 +374,7 @@ class KeyboardMapper:
     config: MappingConfig = MappingConfig()
     memory: MappingMemory = field(default_factory=MappingMemory)
 
-    def step(self, pressed, dt: float = 1.0 / 30.0, relative_yaw: float = 0.0) -> Controls:
+    def step(self, pressed, dt: float = FRAME_S, relative_yaw: float = 0.0) -> Controls:
         controls, self.memory = map_keyboard(pressed, self.memory, dt, self.config, relative_yaw)
         return controls
 

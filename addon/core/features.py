@@ -11,13 +11,15 @@ from __future__ import annotations
 
 import json
 from dataclasses import dataclass, field
+from typing import NamedTuple
 
 import numpy as np
 
 from .contacts import CONTACT_BONES
 from .labels import LABELS
 
-FPS = 30.0
+FPS = 30.0  # the network's frame rate: the one place "30 Hz" is declared
+FRAME_S = 1.0 / FPS  # seconds per network frame
 KEYS = 13
 PAST_KEYS = 6
 KEY_STEP = 5  # frames between keys at 30 Hz
@@ -27,17 +29,61 @@ PHASE_KEYS = FUTURE_KEYS + 1  # current to +1 s
 OPPONENT_RADIUS = 5.0
 BALL_CONTROL_RADIUS = 1.25
 
+
+class Field(NamedTuple):
+    """One named group of columns in a feature row, and how a change of root frame acts on it:
+    "point" (moved, then its x, y turned), "vector" (x, y turned, z kept), "scalar" (kept), or
+    "step" (already in the frame the step started from: left alone, the root stage turns it)."""
+
+    name: str
+    size: int
+    frame: str
+
+
 # Per-key control values: trajectory position, direction, velocity (2-D each, floor plane), dribble
-# pivot (3), dribble momentum (3), and one value per action label.
-CONTROL_FIELDS = (("position", 2), ("direction", 2), ("velocity", 2), ("pivot", 3), ("momentum", 3),
-                  ("actions", len(LABELS)))
-CONTROL_PER_KEY = sum(n for _, n in CONTROL_FIELDS)  # 17
-POSTURE_PER_BONE = 12  # position, forward axis, up axis, velocity
-BALL_PER_KEY = 7  # weight, weight * position (3), weight * velocity (3)
-OPPONENT_PER_KEY = 6  # (5 - distance) * position (2), direction (2), velocity (2)
-ROOT_OUTPUT = 16  # delta (dx, dyaw, dz), velocity (2), pivot (3), momentum (3), actions (5)
-BALL_OUTPUT = 13  # weight, w*position, w*velocity, forward and up axis change
-PHASE_OUTPUT_PER_BONE = 4  # update vector (2) + state vector (2)
+# pivot (direction x, y and height), dribble momentum (pivot turn rate x, y and vertical ball
+# speed), and one value per action label.
+CONTROL_FIELDS = (Field("position", 2, "point"), Field("direction", 2, "vector"), Field("velocity", 2, "vector"),
+                  Field("pivot", 3, "vector"), Field("momentum", 3, "vector"), Field("actions", len(LABELS), "scalar"))
+# Per posture bone: position, forward axis, up axis, velocity.
+POSTURE_FIELDS = (Field("position", 3, "point"), Field("forward", 3, "vector"), Field("up", 3, "vector"),
+                  Field("velocity", 3, "vector"))
+# Per ball key: the control weight w, then w * position and w * velocity.
+BALL_FIELDS = (Field("weight", 1, "scalar"), Field("position", 3, "point"), Field("velocity", 3, "vector"))
+# Per opponent key: (5 - distance) * position, direction and velocity (no opponent yet: zeros).
+OPPONENT_FIELDS = (Field("position", 2, "point"), Field("direction", 2, "vector"), Field("velocity", 2, "vector"))
+# The root output: the frame's step (dx, dy in the frame it starts from, and its turn), then the
+# current key's velocity, pivot, momentum and actions in the new root frame.
+ROOT_FIELDS = (Field("delta", 2, "step"), Field("turn", 1, "step"), Field("velocity", 2, "vector"),
+               Field("pivot", 3, "vector"), Field("momentum", 3, "vector"), Field("actions", len(LABELS), "scalar"))
+# The ball output: the ball input's fields, then the change of the ball's forward and up axes.
+BALL_OUTPUT_FIELDS = BALL_FIELDS + (Field("forward_change", 3, "vector"), Field("up_change", 3, "vector"))
+# Per phase key and contact bone: the update vector and the state vector.
+PHASE_OUTPUT_FIELDS = (Field("update", 2, "scalar"), Field("state", 2, "scalar"))
+
+
+def width(fields) -> int:
+    return sum(f.size for f in fields)
+
+
+def field_slice(fields, name: str) -> slice:
+    """Columns of the field `name` inside a row laid out as `fields`."""
+    start = 0
+    for f in fields:
+        if f.name == name:
+            return slice(start, start + f.size)
+        start += f.size
+    raise KeyError(f"no field '{name}'")
+
+
+CONTROL_PER_KEY = width(CONTROL_FIELDS)  # 17
+POSTURE_PER_BONE = width(POSTURE_FIELDS)  # 12
+BALL_PER_KEY = width(BALL_FIELDS)  # 7
+OPPONENT_PER_KEY = width(OPPONENT_FIELDS)  # 6
+ROOT_OUTPUT = width(ROOT_FIELDS)  # 16
+BALL_OUTPUT = width(BALL_OUTPUT_FIELDS)  # 13
+PHASE_OUTPUT_PER_BONE = width(PHASE_OUTPUT_FIELDS)  # 4
+PHASE_PER_BONE = 2  # a phase vector: amplitude * (sin, cos)
 
 
 @dataclass(frozen=True)
@@ -80,7 +126,7 @@ class FeatureLayout:
             ("opponent", KEYS * OPPONENT_PER_KEY),
             ("opponent_distances", bones),
         ]))
-        object.__setattr__(self, "gating", _blocks([("phases", KEYS * contacts * 2)]))
+        object.__setattr__(self, "gating", _blocks([("phases", KEYS * contacts * PHASE_PER_BONE)]))
         object.__setattr__(self, "outputs", _blocks([
             ("root", ROOT_OUTPUT),
             ("future_control", FUTURE_KEYS * CONTROL_PER_KEY),
@@ -103,6 +149,14 @@ class FeatureLayout:
     def output_size(self) -> int:
         return sum(b.size for b in self.outputs)
 
+    @property
+    def mirrored_contacts(self) -> list[int]:
+        """Each contact bone's left/right partner (itself when it has none): the contact columns of
+        a mirrored clip."""
+        swap = {"left": "right", "right": "left"}
+        partner = ["_".join(swap.get(w, w) for w in name.split("_")) for name in self.contact_bones]
+        return [self.contact_bones.index(p) if p in self.contact_bones else k for k, p in enumerate(partner)]
+
     def input(self, name: str) -> slice:
         return _find(self.inputs, name).slice
 
@@ -112,22 +166,13 @@ class FeatureLayout:
     def gate(self, name: str = "phases") -> slice:
         return _find(self.gating, name).slice
 
-    def control_field(self, name: str) -> slice:
-        """Columns of one control field inside a per-key control row of CONTROL_PER_KEY values."""
-        start = 0
-        for field_name, size in CONTROL_FIELDS:
-            if field_name == name:
-                return slice(start, start + size)
-            start += size
-        raise KeyError(name)
-
     # -- (de)serialisation: the bundle stores the layout as JSON -------------------------------------
     def to_json(self) -> dict:
         return {
             "posture_bones": list(self.posture_bones),
             "contact_bones": list(self.contact_bones),
             "keys": KEYS, "past_keys": PAST_KEYS, "key_step": KEY_STEP, "fps": FPS,
-            "control_fields": [list(f) for f in CONTROL_FIELDS],
+            "control_fields": [[f.name, f.size] for f in CONTROL_FIELDS],
             "inputs": {b.name: [b.start, b.size] for b in self.inputs},
             "gating": {b.name: [b.start, b.size] for b in self.gating},
             "outputs": {b.name: [b.start, b.size] for b in self.outputs},

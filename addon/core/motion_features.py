@@ -2,8 +2,9 @@
 
 Everything is expressed in the current root frame: the hips projected to the floor, facing from the
 hip and shoulder lines (lmp.md section 4). Functions take whole clips (F frames) and return (F, ...)
-arrays, so the dataset builder fills every frame at once; the runtime uses the same functions on
-its own history buffers.
+arrays, so the dataset builder fills every frame at once. The rows themselves are made by the
+encoder the runtime uses too (`core.runtime.encode`): this module only gathers a clip's world
+values at the key frames.
 """
 from __future__ import annotations
 
@@ -12,8 +13,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from . import quat
-from .features import (BALL_CONTROL_RADIUS, BALL_KEYS, CONTROL_PER_KEY, FUTURE_KEYS, KEY_STEP, KEYS,
-                       OPPONENT_RADIUS, PAST_KEYS, PHASE_KEYS, FeatureLayout)
+from .features import BALL_KEYS, FUTURE_KEYS, KEY_STEP, PAST_KEYS, PHASE_KEYS, FeatureLayout
+from .runtime.encode import BALL, BALL_OUTPUT, CONTROL, POSTURE, ROOT, ball_keys, pack, to_root
+from .runtime.vectors import to_local
 
 # Bone axes used for the posture features (in the joint's frame): Courtside's forward (-Y, the way a
 # Y-up BVH character faces after the axis change) and up (+Z).
@@ -36,20 +38,10 @@ class RootFrames:
         """Points (F, ..., 3) into the root frame of `frame` (F,): x forward, y left, z up."""
         f = self.facing[frame]
         d = points - self.position[frame].reshape(f.shape[:1] + (1,) * (points.ndim - 2) + (3,))
-        return rotate_into(f, d)
+        return to_local(f, d)
 
     def dirs_to_local(self, frame: np.ndarray, vectors: np.ndarray) -> np.ndarray:
-        return rotate_into(self.facing[frame], vectors)
-
-
-def rotate_into(facing: np.ndarray, vectors: np.ndarray) -> np.ndarray:
-    """Express vectors (F, ..., 2 or 3) in the frame whose x axis is `facing` (F, 2), z up."""
-    c = facing[:, 0].reshape((-1,) + (1,) * (vectors.ndim - 2))
-    s = facing[:, 1].reshape((-1,) + (1,) * (vectors.ndim - 2))
-    out = np.array(vectors, dtype=float)
-    out[..., 0] = c * vectors[..., 0] + s * vectors[..., 1]
-    out[..., 1] = -s * vectors[..., 0] + c * vectors[..., 1]
-    return out
+        return to_local(self.facing[frame], vectors)
 
 
 def root_frames(world_pos: np.ndarray, names, roles: dict, floor_at, smooth_frames: int = 0) -> RootFrames:
@@ -78,17 +70,21 @@ def key_frames(frames: int, offsets) -> np.ndarray:
 
 def control_rows(root: RootFrames, velocity: np.ndarray, pivot: np.ndarray, momentum: np.ndarray,
                  actions: np.ndarray, keys: np.ndarray, reference: np.ndarray) -> np.ndarray:
-    """Control values (F, K, 17) at key frames `keys` (F, K), in the root frame of `reference` (F,)."""
-    pos = root.to_local(reference, root.position[keys])[..., :2]
-    direction = rotate_into(root.facing[reference], root.facing[keys])
-    vel = rotate_into(root.facing[reference], velocity[keys])
-    piv = pivot[keys].copy()
-    piv[..., :2] = rotate_into(root.facing[reference], piv[..., :2])
-    mom = momentum[keys].copy()
-    mom[..., :2] = rotate_into(root.facing[reference], mom[..., :2])
-    out = np.concatenate([pos, direction, vel, piv, mom, actions[keys]], axis=-1)
-    assert out.shape[-1] == CONTROL_PER_KEY
-    return out
+    """Control rows (F, K, 17) at key frames `keys` (F, K), in the root frame of `reference` (F,)."""
+    rows = pack(CONTROL, position=root.position[keys][..., :2], direction=root.facing[keys], velocity=velocity[keys],
+                pivot=pivot[keys], momentum=momentum[keys], actions=actions[keys])
+    return to_root(rows, CONTROL, root.facing[reference], root.position[reference])
+
+
+def root_outputs(root: RootFrames, velocity: np.ndarray, pivot: np.ndarray, momentum: np.ndarray,
+                 actions: np.ndarray, now: np.ndarray, nxt: np.ndarray) -> np.ndarray:
+    """Root rows (F, 16) of the step from frame `now` to `nxt`: the step in now's root frame, the
+    current values in nxt's."""
+    delta = root.to_local(now, root.position[nxt])[:, :2]
+    turn = np.arctan2(np.sin(root.yaw[nxt] - root.yaw), np.cos(root.yaw[nxt] - root.yaw))
+    rows = pack(ROOT, delta=delta, turn=turn[:, None], velocity=velocity[nxt], pivot=pivot[nxt],
+                momentum=momentum[nxt], actions=actions[nxt])
+    return to_root(rows, ROOT, root.facing[nxt], None)
 
 
 def dribble_pivot(root: RootFrames, ball: np.ndarray, floor_at, fps: float, smooth_s: float = 0.25):
@@ -127,11 +123,10 @@ def posture(g_rot: np.ndarray, g_pos: np.ndarray, bones: list[int], root: RootFr
     reference = np.arange(frames) if reference is None else reference
     pos = g_pos[:, bones]
     vel = np.gradient(pos, axis=0) * fps
-    fwd = quat.rotate(g_rot[:, bones], FORWARD_AXIS)
-    up = quat.rotate(g_rot[:, bones], UP_AXIS)
-    return np.concatenate([root.to_local(reference, pos[reference]), root.dirs_to_local(reference, fwd[reference]),
-                           root.dirs_to_local(reference, up[reference]), root.dirs_to_local(reference, vel[reference])],
-                          axis=-1)
+    rot = g_rot[reference][:, bones]
+    rows = pack(POSTURE, position=pos[reference], forward=quat.rotate(rot, FORWARD_AXIS),
+                up=quat.rotate(rot, UP_AXIS), velocity=vel[reference])
+    return to_root(rows, POSTURE, root.facing[reference], root.position[reference])
 
 
 def ball_features(root: RootFrames, ball: np.ndarray, fps: float, keys: np.ndarray, reference: np.ndarray):
@@ -139,11 +134,17 @@ def ball_features(root: RootFrames, ball: np.ndarray, fps: float, keys: np.ndarr
     known = ~np.isnan(ball).any(axis=-1)
     safe = np.where(known[:, None], ball, 0.0)
     vel = np.where(known[:, None], np.gradient(safe, axis=0) * fps, 0.0)
-    dist = np.linalg.norm(safe[keys, :2] - root.position[keys, :2], axis=-1)
-    w = np.clip(1.0 - dist / BALL_CONTROL_RADIUS, 0.0, 1.0) * known[keys]
-    pos = root.to_local(reference, safe[keys])
-    v = root.dirs_to_local(reference, vel[keys])
-    return np.concatenate([w[..., None], w[..., None] * pos, w[..., None] * v], axis=-1)
+    return ball_keys(safe[keys], vel[keys], root.position[keys, :2], root.facing[reference],
+                     root.position[reference], known[keys])
+
+
+def ball_outputs(root: RootFrames, ball: np.ndarray, fps: float, nxt: np.ndarray) -> np.ndarray:
+    """(F, 13) ball output rows for frame `nxt`: the ball keys' fields; the ball's own rotation is
+    not captured (zeros)."""
+    rows = ball_features(root, ball, fps, nxt[:, None], nxt)[:, 0]
+    return pack(BALL_OUTPUT, weight=rows[:, BALL.weight], position=rows[:, BALL.position],
+                velocity=rows[:, BALL.velocity], forward_change=np.zeros((len(rows), 3)),
+                up_change=np.zeros((len(rows), 3)))
 
 
 def phase_updates(vectors: np.ndarray, keys: np.ndarray) -> np.ndarray:
@@ -157,15 +158,10 @@ def phase_updates(vectors: np.ndarray, keys: np.ndarray) -> np.ndarray:
     return np.concatenate([update, b], axis=-1)
 
 
-def opponent_free(frames: int, bones: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """No opponent: weights 0, vectors 0, per-bone distances at the 5 m clamp."""
-    return (np.zeros((frames, KEYS)), np.zeros((frames, KEYS * 6)), np.full((frames, bones), OPPONENT_RADIUS))
-
-
 KEY_OFFSETS = np.arange(-PAST_KEYS, FUTURE_KEYS + 1) * KEY_STEP  # 13 keys
 BALL_KEY_OFFSETS = KEY_OFFSETS[:BALL_KEYS]  # past to now
 PHASE_KEY_OFFSETS = KEY_OFFSETS[PAST_KEYS:PAST_KEYS + PHASE_KEYS]  # now to +1 s
 
-__all__ = ["FeatureLayout", "RootFrames", "root_frames", "key_frames", "control_rows", "dribble_pivot", "posture",
-           "ball_features", "phase_updates", "opponent_free", "KEY_OFFSETS", "BALL_KEY_OFFSETS",
+__all__ = ["FeatureLayout", "RootFrames", "root_frames", "key_frames", "control_rows", "root_outputs",
+           "dribble_pivot", "posture", "ball_features", "ball_outputs", "phase_updates", "KEY_OFFSETS", "BALL_KEY_OFFSETS",
            "PHASE_KEY_OFFSETS"]

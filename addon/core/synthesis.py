@@ -1,7 +1,7 @@
 """Offline synthesis: a control performance (keyed control curves) run through the Controller.
 
 `synthesize(bundle, curves, seconds, style)` steps one character at 30 Hz through
-`core.controller.Controller` and returns a `Synthesis`: the motion as a `core.take.Take` (pose,
+`core.runtime.controller.Controller` and returns a `Synthesis`: the motion as a `core.take.Take` (pose,
 ball, predicted contacts, phases and action values) plus what the controller measured on the way
 (foot ends, whether the ball was free). Deterministic for a given bundle, curves, skeleton and
 style. Used by `courtside synthesize / demo / bake` and by the Blender bake operator.
@@ -14,7 +14,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from . import blas_threads
-from .controller import Controller, ControllerSettings
+from .runtime.controller import Controller
+from .runtime.settings import ControllerSettings
 from .features import FPS
 from .styles import Style
 from .take import Take, TakeRecorder

@@ -1,7 +1,7 @@
 """`courtside synthesize --controls PRESET --seconds S --out FILE.bvh`: headless motion from a network.
 
 A control preset (`presets/controls/*.json` or a file, `core.control_curves`) drives one character
-through `core.controller.Controller` at 30 Hz; the motion is written as BVH (Y up, metres, the
+through `core.runtime.controller.Controller` at 30 Hz; the motion is written as BVH (Y up, metres, the
 character's skeleton) with the ball as a second ROOT joint `Ball` that has only position channels,
 so Blender's BVH importer reads it as an armature plus a ball bone and Courtside's own reader reads
 it back as a clip whose ball track is `joint:Ball`. The same preset, model, skeleton and seed give
@@ -19,7 +19,9 @@ from addon.core.atomic import write_atomic
 from addon.core.bundle import load_bundle
 from addon.core.bvh import format_bvh
 from addon.core.control_curves import load_control_preset
-from addon.core.controller import ControllerSettings, foot_skating, skeleton_for_bundle
+from addon.core.runtime.metrics import foot_skating
+from addon.core.runtime.rig import skeleton_for_bundle
+from addon.core.runtime.settings import ControllerSettings
 from addon.core.errors import CourtsideError
 from addon.core.presets import shipped_folder
 from addon.core.features import FPS

@@ -1,0 +1,155 @@
+"""Foot IK: foot locking on predicted contacts, and the two-bone IK (legs and arms) that holds them.
+
+`two_bone_ik` takes the world positions of a chain's root a (hip / shoulder), middle b (knee /
+elbow) and end c (ankle / wrist) and a target, and returns two world-space rotations: one about b
+that bends the middle joint so that |c - a| becomes the (reachable) target distance, then one about
+a that swings the whole chain onto the target. The chain's plane (where the knee points) is kept
+except for that final shortest-arc swing.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from .. import quat
+from ..features import FRAME_S
+from .vectors import clip, cross, length, matrix, smoothstep
+
+
+def _unit(v: np.ndarray, eps: float = 1e-12) -> np.ndarray:
+    return v / np.maximum(length(v, True), eps)
+
+
+def rotation_between(u: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """Shortest-arc unit quaternions turning directions u onto v, (..., 4)."""
+    u, v = _unit(u), _unit(v)
+    dot = np.add.reduce(u * v, axis=-1, keepdims=True)  # np.sum's reduction, without its wrapper
+    axis = cross(u, v)
+    q = np.concatenate([1.0 + dot, axis], axis=-1)
+    # Opposite vectors: any axis perpendicular to u, half a turn.
+    opposite = dot[..., 0] < -1.0 + 1e-9
+    if np.any(opposite):
+        helper = np.where(np.abs(u[..., :1]) < 0.9, np.array([1.0, 0.0, 0.0]), np.array([0.0, 1.0, 0.0]))
+        perp = _unit(cross(u, helper))
+        q = np.where(opposite[..., None], np.concatenate([np.zeros_like(dot), perp], axis=-1), q)
+    return quat.normalize(q)
+
+
+def two_bone_ik(a, b, c, target, bend_axis, max_extension: float = 0.999):
+    """World rotations (knee about b, hip about a), each (..., 4), putting c on `target`.
+
+    a, b, c, target: (..., 3) world positions. bend_axis: (..., 3) world axis to bend the middle
+    joint about when the chain is straight (its own plane is undefined then); a bend about it by a
+    negative angle must fold the chain the natural way (for a leg facing +x: the lateral axis
+    pointing to the character's right, -y). Targets beyond reach stretch the chain to
+    `max_extension` of its length, never more.
+    """
+    a, b, c, target = (np.asarray(x, dtype=float) for x in (a, b, c, target))
+    l_ab = length(b - a)
+    l_bc = length(c - b)
+    # (np.minimum(np.maximum(..)) is np.clip without its wrapper's overhead, the same values)
+    reach = np.minimum(np.maximum(length(target - a), 1e-6), max_extension * (l_ab + l_bc))
+    reach = np.maximum(reach, np.abs(l_ab - l_bc) + 1e-6)
+    ba, bc = _unit(a - b), _unit(c - b)
+    angle_now = np.arccos(np.minimum(np.maximum(np.add.reduce(ba * bc, axis=-1), -1.0), 1.0))
+    cos_want = (l_ab ** 2 + l_bc ** 2 - reach ** 2) / np.maximum(2 * l_ab * l_bc, 1e-12)
+    angle_want = np.arccos(np.minimum(np.maximum(cos_want, -1.0), 1.0))
+    axis = cross(ba, bc)
+    norm = length(axis, True)
+    bent = norm > 1e-6
+    if bent.all():  # the usual case: no straight chain
+        axis = axis / np.maximum(norm, 1e-12)
+    else:  # straight chain: bend about the given axis (about the chain's own axis a positive angle opens it)
+        axis = np.where(bent, axis / np.maximum(norm, 1e-12), _unit(np.asarray(bend_axis, dtype=float)))
+    knee = quat.from_axis_angle(axis, angle_want - angle_now)
+    c_bent = b + (matrix(knee) @ (c - b)[..., None])[..., 0]
+    hip = rotation_between(c_bent - a, target - a)
+    return knee, hip
+
+
+def apply_two_bone(g_rot: np.ndarray, upper, middle, knee: np.ndarray, hip: np.ndarray) -> None:
+    """Update the world rotations (..., J, 4) of a chain in place: upper <- hip * upper,
+    middle <- hip * knee * middle (the end joint and what hangs below keep their world rotation
+    when the caller recomputes their locals). upper / middle: joint indices, or arrays of them
+    (several chains at once, e.g. both legs) with knee / hip (..., chains, 4)."""
+    g_rot[..., upper, :] = quat.multiply(hip, g_rot[..., upper, :])
+    g_rot[..., middle, :] = quat.multiply(hip, quat.multiply(knee, g_rot[..., middle, :]))
+
+
+def lock_feet(st, rig, s, g_rot, g_pos, toes) -> bool:
+    """Foot locking: update the lock state and bend the legs in g_rot (in place) so that the
+    foot ends (toe tips, where the contact detector measures a foot contact) stay where they
+    touched down, never below the floor. The feet keep the world rotation the network gave
+    them, so a heel still lifts and rolls over the locked toe. A lock the leg cannot hold
+    without stretching beyond `max_leg_extension` slides just enough. Returns whether a leg
+    changed."""
+    sides = rig.leg_sides
+    if not len(sides):
+        return False
+    upper, middle, end = rig.leg_chains.T  # (S,) joint indices per side
+    on = st.contacts[:, sides] > s.contact_threshold  # (N, S)
+    right = np.zeros((len(g_rot), 3))
+    np.sin(st.root_yaw, out=right[:, 0])
+    right[:, 1] = -np.cos(st.root_yaw)
+    toe = toes[:, sides]  # (N, S, 3)
+    lock_pos = st.lock_pos[:, sides]
+    previous = st.lock_weight[:, sides]
+    start = on & ~st.locked[:, sides]
+    if start.any():  # a new lock starts where the toe is shown (still blending out of an old lock: there)
+        shown = toe + (lock_pos - toe) * previous[..., None]
+        lock_pos[..., :2] = np.where(start[..., None], shown[..., :2], lock_pos[..., :2])
+        lock_pos[..., 2] = np.where(start, np.maximum(toe[..., 2], s.floor), lock_pos[..., 2])
+    st.locked[:, sides] = on
+    grow = on
+    # The lock slides after the network's toe once it is lock_max_offset_m away on the floor.
+    offset = lock_pos[..., :2] - toe[..., :2]
+    far = np.sqrt(np.add.reduce(offset * offset, axis=-1))
+    sliding = grow & (far > s.lock_max_offset_m)
+    if sliding.any():  # (no slide: nothing to subtract)
+        pull = np.where(sliding, 1.0 - s.lock_max_offset_m / np.maximum(far, 1e-9), 0.0)
+        lock_pos[..., :2] -= offset * pull[..., None]
+    unlocked = np.where(grow, 0.0, st.unlocked_s[:, sides] + FRAME_S)
+    st.unlocked_s[:, sides] = unlocked
+    # Released: the weight follows the toe's lift (none of the slide back happens on the floor),
+    # drops at most at the blend-out rate, and is gone after lock_hold_s.
+    lifted = 1.0 - smoothstep((toe[..., 2] - lock_pos[..., 2]) / s.lock_lift_m)
+    release = np.minimum(previous, np.maximum(previous - FRAME_S / s.lock_blend_out_s, lifted))
+    release = np.minimum(release, clip(1.0 - unlocked / s.lock_hold_s, 0.0, 1.0))
+    # A lock starts where the toe is shown, so it holds at once (no blend in, no jump).
+    w = np.where(grow, 1.0, release)
+    st.lock_weight[:, sides] = w
+    target = toe + (lock_pos - toe) * w[..., None]
+    # Letting go, the toe lifts as the network lifts it while it slides back under the leg.
+    target[..., 2] = np.maximum(np.where(grow, target[..., 2], np.maximum(target[..., 2], toe[..., 2])), s.floor)
+    # Pivoting on the other foot in a spin: this one swings round, lifted off the floor.
+    swing = (st.pivot_side[:, None] >= 0) & (st.pivot_side[:, None] != sides[None])
+    moving = w > 0
+    if swing.any():  # (no swing: no lift to add)
+        lift = np.where(swing, (s.spin_swing_lift_m * st.spin_weight * st.pivot_weight)[:, None], 0.0)
+        target[..., 2] += lift
+        moving |= lift > 0
+    active = moving & np.any(np.abs(target - toe) > 1e-6, axis=-1)
+    if not active.any():
+        st.lock_pos[:, sides] = lock_pos
+        return False
+    ankle, hip_pos = g_pos[:, end], g_pos[:, upper]
+    goal = target - (toe - ankle)
+    d = goal - hip_pos
+    reach = np.sqrt(np.add.reduce(d * d, axis=-1))
+    limit = s.max_leg_extension * rig.leg_lengths  # (S,)
+    over = (reach > limit) & active.any(axis=0)  # (a leg at rest is left alone)
+    if over.any():  # slide the lock horizontally towards the hip, just enough
+        flat = np.sqrt(np.sum(d[..., :2] * d[..., :2], axis=-1))
+        allowed = np.sqrt(np.maximum(limit ** 2 - d[..., 2] ** 2, 0.0))
+        fixed = goal.copy()
+        fixed[..., :2] = hip_pos[..., :2] + d[..., :2] * (allowed / np.maximum(flat, 1e-9))[..., None]
+        shift = np.where(over[..., None], fixed - goal, 0.0)
+        goal = goal + shift
+        held = w > 0  # (a foot only lifted for a spin's swing has no lock to move)
+        lock_pos += np.where(held[..., None], shift / np.maximum(w, 1e-3)[..., None], 0.0)
+    st.lock_pos[:, sides] = lock_pos
+    knee, hip = two_bone_ik(hip_pos, g_pos[:, middle], ankle, goal, right[:, None])
+    if not active.all():  # a leg at rest keeps its pose
+        knee = np.where(active[..., None], knee, quat.identity())
+        hip = np.where(active[..., None], hip, quat.identity())
+    apply_two_bone(g_rot, upper, middle, knee, hip)
+    return True

@@ -1,0 +1,75 @@
+"""`ControllerSettings`: every number of the run-time loop, in one dataclass."""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from ..ball import BALL_RADIUS_M
+from ..ballsolve import GRAVITY
+from ..control_mapping import TURN_RATE_MAX
+
+
+@dataclass
+class ControllerSettings:
+    """Every number of the run-time loop (defaults: the reference where it gives one)."""
+
+    walk_speed: float = 1.5  # m/s at full stick (CMU data: median 0.96, 90 % 1.56 m/s)
+    sprint_speed: float = 3.0  # m/s at full stick with sprint 1
+    turn_rate: float = TURN_RATE_MAX  # heading rate at turn = 1, rad/s (core.control_mapping: 2 pi)
+    spin_rate: float = math.radians(540.0)  # facing rate at spin = 1, rad/s
+    # PFNN-style blend of the target into the predicted future: weight 1 - (1 - tau)^bias at tau in (0, 1] s.
+    position_bias: float = 4.0
+    direction_bias: float = 4.0
+    velocity_bias: float = 4.0
+    action_bias: float = 4.0
+    pivot_bias: float = 1.0
+    control_strength: float = 1.0  # 0: the network's own future, 1: the full blend
+    posture_blend: float = 0.5  # weight of the prediction against previous + velocity / 30 (reference 0.5)
+    posture_blend_limit: float = 0.1  # m: the extrapolation's pull on a bone is capped at this
+    # Root motion * (1 - clip((stand - from) / (1 - from))). The reference fades from 0; the Stand value
+    # lags a start by ~0.5 s, so fading only above 0.5 starts 0.5 s sooner (docs/runtime.md).
+    stand_fade_from: float = 0.5
+    foot_ik: bool = True
+    contact_threshold: float = 0.5
+    ball_contact_threshold: float = 0.1  # ball-floor contact: the ball is snapped to the floor smoothly up to this
+    # Letting go: the lock follows the network's toe back as the toe lifts (fully by lock_lift_m above
+    # where it was locked), at most over lock_blend_out_s, and after lock_hold_s whatever the height.
+    lock_blend_out_s: float = 0.2
+    lock_lift_m: float = 0.05
+    lock_hold_s: float = 0.4
+    max_leg_extension: float = 0.975  # of the leg's length (the network's own legs: 99 % below 0.975)
+    # A lock never holds the toe farther than this (on the floor) from where the network puts it: a
+    # contact predicted on for too long otherwise drags a leg far behind a moving body.
+    lock_max_offset_m: float = 0.12
+    ball_radius: float = BALL_RADIUS_M
+    restitution: float = 0.85
+    gravity: float = GRAVITY
+    ball_weight_min: float = 0.05  # the network's ball weight below which it has let the ball go
+    catch_radius: float = 0.35  # palm to ball centre for a catch
+    catch_delay_s: float = 0.5  # no catch this soon after a release
+    shot_windup_s: float = 0.5  # shoot held this long releases the ball ...
+    shot_release_height: float = 1.9  # ... or the ball rising above this height does
+    torso_radius: float = 0.13  # capsule from the hips to the neck the ball cannot enter
+    floor: float = 0.0
+    # Dribble interaction: pivot height and momentum for dribble_height / dribble_frequency 0..1
+    # (0.5 = the CMU dribbling mean: 0.64 m and 1.68 m/s).
+    pivot_height: tuple = (0.34, 0.94)
+    pivot_momentum: tuple = (0.9, 2.5)
+    warmup_s: float = 1.0  # neutral frames run at reset so the first pose is settled
+    # Spin (the triggers): the spin drives the root's facing itself, the character turning rigidly about
+    # the planted foot (standing) or the root (moving), the travel velocity kept in the world.
+    spin_ramp_s: float = 0.1  # the spin's angular speed (and its weight) ramps in over this ...
+    spin_blend_out_s: float = 0.25  # ... and its weight back to the network's own root motion over this
+    spin_velocity_tau_s: float = 0.5  # the world travel velocity held in a spin follows the stick this slowly
+    spin_pivot_speed: float = 0.5  # m/s: slower spins pivot on the planted foot, faster ones about the root
+    spin_swing_lift_m: float = 0.06  # the free foot is lifted this much while the body pivots on the other
+    spin_pivot_reach_m: float = 0.5  # a planted foot farther than this from the root is no pivot
+    # Several characters, one ball (`Controller(..., shared_ball=True)` or this): the owner plays as alone,
+    # the others defend (they see the ball where it is; their ball outputs do not move it).
+    shared_ball: bool = False
+    steal_reach_m: float = 1.3  # steal: the ball within this, horizontally, of the stealing shoulder
+    steal_blend_in_s: float = 0.15  # the arm IK to the ball blends in over this ...
+    steal_blend_out_s: float = 0.2  # ... and out over this
+    handover_s: float = 0.25  # a stolen ball goes from the stealer's palm to its network's ball over this
+    steal_cooldown_s: float = 0.5  # who just lost the ball cannot steal it back this soon
+
