@@ -1,3 +1,4 @@
+from .blender_session import leave
 from .cli import main
 
-raise SystemExit(main())
+raise SystemExit(leave(main()))

@@ -56,3 +56,18 @@ def quiet():
         os.dup2(saved[1], 2)
         for fd in saved:
             os.close(fd)
+
+
+def leave(code: int) -> int:
+    """Exit code `code` now where the bpy module cannot exit by itself, else return it.
+
+    bpy 4.2 crashes (SIGSEGV) and bpy 4.5 hangs in its own exit handler once a property with a Python
+    callback (get/set/update) was registered, even after unregistering; bpy 5.0 exits cleanly. The
+    work is done by then, so flush and leave without running that handler.
+    """
+    bpy = sys.modules.get("bpy")
+    if bpy is not None and tuple(bpy.app.version) < (5, 0, 0):
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(code)
+    return code

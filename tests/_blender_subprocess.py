@@ -27,6 +27,11 @@ PREAMBLE = textwrap.dedent(f'''
 
     def emit():
         print({RESULT_PREFIX!r} + json.dumps(RESULT, default=str), flush=True)
+        # bpy 4.2 / 4.5 crash or hang at exit once an add-on was registered (courtside.blender_session.leave).
+        import bpy, os
+        if tuple(bpy.app.version) < (5, 0, 0):
+            sys.stderr.flush()
+            os._exit(0)
 ''')
 
 

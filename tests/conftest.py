@@ -52,6 +52,7 @@ def pytest_sessionstart(session):
 
 
 def pytest_sessionfinish(session, exitstatus):
+    session.config._courtside_session = session  # its final exit status, for pytest_unconfigure
     before = getattr(session.config, "_shared_snapshot", None)
     if before is None:
         return
@@ -100,3 +101,17 @@ def read_only_copy(tmp_path, cmu):
     folder.chmod(0o555)
     yield folder
     folder.chmod(0o755)
+
+
+@pytest.hookimpl(trylast=True)
+def pytest_unconfigure(config):
+    """Under bpy 4.2 / 4.5 the process cannot exit by itself once the add-on was registered (a crash
+    or a hang in bpy's exit handler, see courtside.blender_session.leave): leave with pytest's status."""
+    import sys
+
+    if "bpy" in sys.modules:
+        from courtside.blender_session import leave
+
+        session = getattr(config, "_courtside_session", None)
+        leave(int(session.exitstatus) if session is not None else 0)
+

@@ -400,6 +400,7 @@ texture = read_bone_texture(folder / "bones.exr")
 out["exr_error"] = float(np.abs(texture.positions - take.world()[1]).max())
 out["leftovers"] = sorted(p.name for p in folder.iterdir() if p.name.startswith("."))
 print("RESULT " + json.dumps(out))
+from courtside.blender_session import leave; leave(0)  # bpy 4.2 / 4.5 cannot exit by themselves
 """
 
 
@@ -408,6 +409,8 @@ def test_export_operators_in_blenders_own_process(tmp_path, library, cmu):
     """USD needs Blender's own pxr (never usd-core beside it), so the exports run in a fresh bpy process."""
     bpy_dir = Path(importlib.util.find_spec("bpy").origin).parent
     sites = sorted(bpy_dir.glob("*/python/lib/python3*/site-packages/pxr"))
+    if not sites and (bpy_dir / "4.2").is_dir():
+        pytest.skip("the bpy 4.2 wheel ships no pxr module (4.5 and 5.0 do)")
     assert sites, f"no pxr inside the bpy module at {bpy_dir}"
     script = EXPORT_SCRIPT.format(pxr_site=str(sites[0].parent), repo=str(REPO_ROOT), folder=str(tmp_path),
                                   library=str(library), bvh=str(cmu / CLIP))

@@ -24,7 +24,7 @@ if str(REPO_ROOT) not in sys.path:
 import bpy  # noqa: E402
 
 import addon  # noqa: E402
-from addon.blender import convert, ops_import, prefs  # noqa: E402
+from addon.blender import anim, convert, ops_import, prefs  # noqa: E402
 from addon.blender.import_job import ImportJob  # noqa: E402
 from addon.core.library import load_clip  # noqa: E402
 from addon.core.fbx_check import MAGIC, check_fbx  # noqa: E402
@@ -123,13 +123,21 @@ def test_operator_armature_poses_like_core_forward_kinematics():
     assert all(pb.rotation_mode == 'QUATERNION' for pb in entry.armature.pose.bones)
 
 
+def channels(action):
+    """The F-curve container: the first slot's channelbag (layered Actions, 4.4+), else the Action."""
+    if anim.is_layered(action):
+        return action.layers[0].strips[0].channelbag(action.slots[0])
+    return action
+
+
 def test_action_is_layered_linear_and_keys_every_frame():
     import_clips("06_02.bvh")
     entry = bpy.context.scene.courtside.clips[0]
     action = entry.action
     assert entry.armature.animation_data.action == action
-    assert entry.armature.animation_data.action_slot == action.slots[0]
-    fcurves = action.layers[0].strips[0].channelbag(action.slots[0]).fcurves
+    if anim.is_layered(action):  # 4.4+: a slot, one layer, one strip; before: F-curves on the Action
+        assert entry.armature.animation_data.action_slot == action.slots[0]
+    fcurves = channels(action).fcurves
     # 31 quaternions, and a location only for the root (the only joint with position channels).
     assert len(fcurves) == 31 * 4 + 3
     assert sorted({f.data_path for f in fcurves if f.data_path.endswith(".location")}) == [
@@ -171,7 +179,8 @@ def test_clips_of_one_skeleton_share_an_armature_and_selection_switches_action(e
 
     library.active_clip_index = 0
     assert rig.animation_data.action.name == "06_02"
-    assert rig.animation_data.action_slot == library.clips[0].action.slots[0]
+    if anim.is_layered(library.clips[0].action):
+        assert rig.animation_data.action_slot == library.clips[0].action.slots[0]
     assert (empty_scene.frame_start, empty_scene.frame_end) == (1, 721)
     library.active_clip_index = 1
     assert rig.animation_data.action.name == "06_03" and empty_scene.frame_end == 527
@@ -369,7 +378,7 @@ def test_command_json_and_blend(tmp_path, capfd):
     bpy.ops.wm.open_mainfile(filepath=str(blend))
     library = bpy.context.scene.courtside
     assert [c.name for c in library.clips] == ["06_02", "06_03"]
-    channelbags = [c.action.layers[0].strips[0].channelbag(c.action.slots[0]) for c in library.clips]
+    channelbags = [channels(c.action) for c in library.clips]
     assert [len(bag.fcurves) for bag in channelbags] == [127, 127]
 
 

@@ -100,12 +100,15 @@ out["usd_exists"] = refused(bpy.ops.courtside.export_usd, filepath=str(folder / 
 (folder / "bones.exr").write_bytes(b"")
 out["exr_exists"] = refused(bpy.ops.courtside.export_exr, filepath=str(folder / "bones.exr"), take="06_02")
 print("RESULT " + json.dumps(out))
+from courtside.blender_session import leave; leave(0)  # bpy 4.2 / 4.5 cannot exit by themselves
 """
 
 
 def test_all_takes_of_mixed_rates_export_at_one_rate_and_play_like_blender(tmp_path, library):
     bpy_dir = Path(importlib.util.find_spec("bpy").origin).parent
     sites = sorted(bpy_dir.glob("*/python/lib/python3*/site-packages/pxr"))
+    if not sites and (bpy_dir / "4.2").is_dir():
+        pytest.skip("the bpy 4.2 wheel ships no pxr module (4.5 and 5.0 do)")
     assert sites, f"no pxr inside the bpy module at {bpy_dir}"
     script = SCRIPT.format(pxr_site=str(sites[0].parent), repo=str(REPO_ROOT), folder=str(tmp_path),
                            library=str(library))

@@ -488,6 +488,7 @@ def synthesize_cli(*argv) -> int:
     return synthesize.run(parser.parse_args([str(a) for a in argv]))
 
 
+@pytest.mark.blender  # runs Blender (bpy or its blender_ext.py)
 def test_synthesize_writes_a_bvh_that_core_and_blender_read(tiny, tmp_path, cmu):
     import sys
 

@@ -297,9 +297,11 @@ for axis in "ZY":
     report = usd_validation_report(path)
     out[axis] = [float(np.abs(read - take.world()[1]).max()), report.errors, len(report.validators)]
 print("RESULT " + json.dumps(out))
+from courtside.blender_session import leave; leave(0)  # bpy 4.2 / 4.5 cannot exit by themselves
 """
 
 
+@pytest.mark.blender  # runs Blender (bpy or its blender_ext.py)
 def test_the_same_module_runs_on_blenders_own_pxr(tmp_path, cmu):
     """Inside Blender the exporter gets Blender's pxr (another USD version): same file, same result."""
     import importlib.util
@@ -310,6 +312,8 @@ def test_the_same_module_runs_on_blenders_own_pxr(tmp_path, cmu):
 
     bpy_dir = Path(importlib.util.find_spec("bpy").origin).parent
     sites = sorted(bpy_dir.glob("*/python/lib/python3*/site-packages/pxr"))
+    if not sites and (bpy_dir / "4.2").is_dir():
+        pytest.skip("the bpy 4.2 wheel ships no pxr module (4.5 and 5.0 do)")
     assert sites, f"no pxr inside the bpy module at {bpy_dir}"
     script = BLENDER_SCRIPT.format(pxr_site=str(sites[0].parent), repo=str(Path(__file__).resolve().parents[1]),
                                    bvh=str(cmu / "06_02.bvh"), folder=str(tmp_path))
@@ -320,4 +324,4 @@ def test_the_same_module_runs_on_blenders_own_pxr(tmp_path, cmu):
     assert result["pxr"].startswith(str(bpy_dir))
     for axis in "ZY":
         error, errors, validators = result[axis]
-        assert error < TOLERANCE and errors == [] and validators > 20, (axis, result)
+        assert error < TOLERANCE and errors == [] and validators >= 20, (axis, result)  # 20 in USD 0.25 (Blender 4.5)

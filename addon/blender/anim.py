@@ -1,4 +1,4 @@
-"""Actions and F-curves written in bulk, for Blender 5.0 layered Actions and the 4.2-4.3 API.
+"""Actions and F-curves written in bulk: layered Actions (4.4-4.5 and 5.0) and the 4.2-4.3 API.
 
 Keys are written with `foreach_set` (one call per F-curve and attribute), never one key at a
 time: a 40 s clip at 120 fps has over 600,000 keys.
@@ -34,7 +34,12 @@ def new_action(name: str, id_type: str = 'OBJECT'):
 def new_fcurve(container, data_path: str, index: int, group: str):
     if isinstance(container, bpy.types.Action):  # the 4.2-4.3 API: F-curves on the Action itself
         return container.fcurves.new(data_path, index=index, action_group=group)
-    return container.fcurves.new(data_path, index=index, group_name=group)
+    if "group_name" in container.fcurves.bl_rna.functions["new"].parameters:  # 5.0
+        return container.fcurves.new(data_path, index=index, group_name=group)
+    # 4.4-4.5: channelbag F-curves are made without a group; the group is set afterwards.
+    fcurve = container.fcurves.new(data_path, index=index)
+    fcurve.group = container.groups.get(group) or container.groups.new(group)
+    return fcurve
 
 
 def write_keys(fcurve, frames: np.ndarray, values: np.ndarray) -> None:
