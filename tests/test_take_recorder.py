@@ -81,10 +81,7 @@ def test_synthesis_records_the_controller_frames():
     from addon.core.control_curves import load_control_preset
     from addon.core.presets import shipped_folder
     from addon.core.synthesis import synthesize
-    try:
-        from addon.core.runtime.controller import Controller
-    except ImportError:
-        from addon.core.runtime.controller import Controller
+    from addon.core.runtime.controller import Controller
     bundle = load_bundle(shipped_folder("models") / "default.npz")
     curves = load_control_preset("showcase")
     s = synthesize(bundle, curves, 1.0)
