@@ -57,10 +57,24 @@ def test_the_idle_hand_has_no_phase(analysis):
     assert any("left_hand" in n for n in analysis.notes)
 
 
-def test_short_clip_is_a_clear_error(cmu):
+def test_short_clip_keeps_ball_contacts_and_labels_and_reports_phases_missing(cmu):
+    from addon.core.analysis import sidecar_with_analysis
+    from addon.core.contacts import ContactSettings
+
+    clip = load_clip(cmu / "06_02.bvh").with_frames(np.arange(200, 240))  # 0.33 s at 120 fps
+    short = analyze_clip(clip)
+    assert short.phases is None and "at least" in short.phases_missing
+    assert short.phases_missing in short.notes
+    assert short.contacts.shape == (40, 5) and short.auto_label_values.shape == (40, 5)
+    assert short.ball is not None and np.isfinite(short.ball).all(axis=1).any()
+    sidecar = sidecar_with_analysis({}, short, ContactSettings())
+    assert sidecar["phases"]["missing"] == short.phases_missing
+
+
+def test_one_frame_clip_is_a_clear_error(cmu):
     clip = load_clip(cmu / "06_02.bvh")
-    with pytest.raises(CourtsideError, match="frames"):
-        analyze_clip(clip.with_frames(np.arange(20)))
+    with pytest.raises(CourtsideError, match="too short.*at least 2"):
+        analyze_clip(clip.with_frames(np.arange(1)))
 
 
 def test_nan_in_a_ball_track_is_a_clear_error(cmu, tmp_path):

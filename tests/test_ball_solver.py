@@ -58,7 +58,7 @@ def test_ball_touches_the_hand_at_contact_and_stays_above_floor(solved, name):
     assert one.sum() > 0.2 * clip.frames
     assert np.abs(held_by[one]).max() < 0.02
     for _, kind, _ in sol.events:
-        assert kind in ("catch", "release", "hold", "shot")
+        assert kind in ("catch", "release", "hold", "shot", "pick", "carry")
     known = ~np.isnan(sol.positions[:, 2])
     assert (points.height(sol.positions[known]) >= r - 1e-9).all()
 
@@ -72,12 +72,23 @@ def test_dribbles_on_06_02_match_the_hand_strokes(solved):
     assert len(bounces) >= 5
 
 
-def test_shot_on_06_14_leaves_high(solved):
+def test_shot_on_06_14_leaves_with_the_hands_velocity(solved):
+    """The flight starts from the hands' own release velocity (no rim target) and is reported
+    unsolved once it would meet a rim the clip does not show."""
     clip, points, sol = solved["06_14"]
     shots = [f for f, kind, _ in sol.events if kind == "shot"]
     assert len(shots) == 1
-    after = sol.positions[shots[0]:shots[0] + int(0.5 * clip.fps), 2]
-    assert after.max() > 2.5  # on its way to a rim at 3.05 m
+    release = shots[0]
+    lo = release - 6
+    t = np.arange(lo, release + 1) / clip.fps
+    hands = np.polyfit(t, sol.positions[lo:release + 1], 1)[0]  # the held ball's velocity at release
+    flight = sol.positions[release + 1:release + 4]
+    leaving = (flight[1] - flight[0]) * clip.fps
+    g = BallSettings().gravity
+    np.testing.assert_allclose(leaving[:2], hands[:2], atol=0.05)
+    assert abs(leaving[2] - (hands[2] - g * 2.5 / clip.fps)) < 0.1
+    assert sol.unsolved and sol.unsolved[-1][1] == clip.frames - 1
+    assert any("rim" in n for n in sol.notes)
 
 
 def test_walk_without_ball_is_reported_unsolved(solved):

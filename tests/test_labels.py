@@ -93,3 +93,23 @@ def test_statistics_table():
     assert by["stand"]["share"] == pytest.approx(2 / 12)
     text = format_statistics(rows)
     assert "Dribble" in text and "41.7%" in text
+
+
+def test_a_one_hand_carry_is_a_hold_and_a_bounced_touch_a_dribble():
+    """Analytic: 3 s at 60 fps, standing; the right hand carries the ball 0-0.5 s (no bounce within
+    1 s), then dribbles: a touch at 1.7-1.9 s between bounces at 1.6 s and 2.1 s."""
+    fps, frames = 60, 180
+    root = np.zeros((frames, 3))
+    root[:, 2] = 1.0
+    ball = np.tile([0.3, 0.0, 0.9], (frames, 1))
+    t = np.arange(frames) / fps
+    for bounce in (1.6, 2.1):  # V-shaped dips to the floor at 6 m/s
+        near = np.abs(t - bounce) < 0.13
+        ball[near, 2] = np.minimum(ball[near, 2], 0.11 + 6.0 * np.abs(t[near] - bounce))
+    hands = np.zeros((frames, 2), dtype=bool)
+    hands[:30, 1] = True
+    hands[102:114, 1] = True
+    v = auto_labels(root, ball, hands, fps)
+    hold, dribble = v[:, LABELS.index("hold")] > 0.5, v[:, LABELS.index("dribble")] > 0.5
+    assert hold[:30].all() and not dribble[:30].any()
+    assert dribble[102:114].all() and not hold[102:114].any()

@@ -31,8 +31,9 @@ class ClipAnalysis:
     auto_label_values: np.ndarray  # (F, 5) soft values in LABELS order
     segments: list[Segment]
     labels_edited: bool
-    phases: PhaseResult
+    phases: PhaseResult | None  # None: the clip is too short for local phases (phases_missing says why)
     notes: list[str] = field(default_factory=list)
+    phases_missing: str | None = None
 
     @property
     def label_values(self) -> np.ndarray:
@@ -66,9 +67,11 @@ def bone_speeds(points: BodyPoints, ball: np.ndarray | None, fps: float) -> np.n
 
 def analyze_clip(clip: Clip, sidecar: dict | None = None, contact_settings: ContactSettings | None = None,
                  ball_settings: BallSettings | None = None, progress=None) -> ClipAnalysis:
-    """`progress(stage)`, when given, is called as each stage starts (long clips take a while)."""
-    step = phase_step(clip.fps)
-    check_length(clip, max(min_frames(clip.fps), step * min_frames(clip.fps / step)))
+    """`progress(stage)`, when given, is called as each stage starts (long clips take a while).
+
+    A clip too short for the phase fit (catches, passes, rebounds under ~1 s) still gets its ball,
+    contacts and labels; its phases are None and `phases_missing` says why."""
+    check_length(clip)
     report = progress or (lambda stage: None)
     sidecar = sidecar or {}
     stored = sidecar.get("contacts") or {}
@@ -99,9 +102,17 @@ def analyze_clip(clip: Clip, sidecar: dict | None = None, contact_settings: Cont
     segments = (parse_segments(label_data.get("segments", []), clip.frames, clip.source) if edited
                 else segments_from_values(values))
     report("phases")
-    phases = fit_phases(contacts, clip.fps, bone_speeds(points, ball, clip.fps))
-    notes += list(getattr(phases, "notes", []))
-    return ClipAnalysis(clip, points, ball, solution, contacts, values, segments, edited, phases, notes)
+    step = phase_step(clip.fps)
+    need = max(min_frames(clip.fps), step * min_frames(clip.fps / step))
+    phases, missing = None, None
+    if clip.frames < need:
+        missing = (f"phases missing: the clip has {clip.frames} frames ({clip.frames / clip.fps:.2f} s); "
+                   f"local phases need at least {need} frames")
+        notes.append(missing)
+    else:
+        phases = fit_phases(contacts, clip.fps, bone_speeds(points, ball, clip.fps))
+        notes += list(phases.notes)
+    return ClipAnalysis(clip, points, ball, solution, contacts, values, segments, edited, phases, notes, missing)
 
 
 def phase_step(fps: float) -> int:
@@ -177,6 +188,9 @@ def sidecar_with_analysis(sidecar: dict, analysis: ClipAnalysis, contact_setting
     out["ball"] = ball
     out["labels"] = {"edited": analysis.labels_edited, "segments": [s.to_json() for s in analysis.segments]}
     ph = analysis.phases
+    if ph is None:
+        out["phases"] = {"bones": list(CONTACT_BONES), "missing": analysis.phases_missing}
+        return out
     out["phases"] = {"bones": list(CONTACT_BONES),
                      "mean_frequency_hz": [_finite_or_none(_median(ph.frequency[:, b]), 4)
                                            for b in range(len(CONTACT_BONES))],

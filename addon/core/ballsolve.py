@@ -20,7 +20,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .ball import BALL_RADIUS_M
-from .contacts import BodyPoints, intervals
+from .contacts import BodyPoints, debounce, intervals
 
 GRAVITY = 9.81
 FLIGHT_MIN_S = 0.2  # shortest dribble flight (release to catch)
@@ -30,12 +30,18 @@ RELEASE_SPEED_MIN = 0.5  # m/s downward palm speed that counts as a dribble push
 DRIBBLE_HEIGHT_MAX = 1.35  # m above the floor: higher hands do not dribble
 ACTIVITY_MIN = 0.25  # m/s RMS vertical palm speed over +-0.4 s for a dribbling hand
 ACTIVITY_RATIO_MIN = 1.4  # ... and clearly more than the other hand (running pumps both arms alike)
-HOLD_SPACING = 2 * BALL_RADIUS_M + 0.04  # palms closer than this hold the ball (2 cm each side)
-HOLD_MIN_S = 0.15
-SHOT_HEIGHT = 1.4  # m above the floor: a hold this high ends in a shot
-SHOT_ANGLE_DEG = 52.0
-SHOT_TARGET = (4.6, 3.05)  # a free throw: rim 4.6 m ahead, 3.05 m up
+HOLD_MARGIN = 0.06  # m: both palms within radius + this of one sphere centre hold the ball
+HOLD_MIN_S = 0.1
+HOLD_FIT_STEPS = 5
+HOLD_GAP_S = 0.1  # palms parting for less than this keep the hold (marker noise, regrips)
+RESTING_HEIGHT = 0.1  # m above a resting ball's centre: a possession that starts this low picked it up
+SHOT_HEIGHT = 1.4  # m above the floor: a hold that ends this high and rising is a shot
+SHOT_RISE = 1.0  # m/s upward ball speed at the end of the hold
+RELEASE_FIT_S = 0.05  # the release velocity: slope of the held ball over this long before the release
+SHOT_FLIGHT_MAX_S = 1.0  # after this (or once it falls back to release height) a shot meets rim or board
 RELEASE_SPEED_MAX = 12.0
+CATCH_REACH = 0.15  # m: a free ball coming back this close to the dribbling hand is caught
+CARRY_TEST_S = 0.1  # after a hold, the hand whose ball stays within CATCH_REACH this long carries it
 
 
 @dataclass
@@ -71,13 +77,6 @@ def _local_minima(x: np.ndarray) -> np.ndarray:
     return np.flatnonzero((x[1:-1] < x[:-2]) & (x[1:-1] <= x[2:])) + 1
 
 
-def _facing(points: BodyPoints) -> np.ndarray:
-    """(F, 2) horizontal facing unit vectors from the hands' midline around the hips (coarse)."""
-    lateral = points.palms[:, 0] - points.palms[:, 1]
-    forward = np.stack([lateral[:, 1], -lateral[:, 0]], axis=-1)  # lateral x up, left is +lateral
-    return forward / np.maximum(np.linalg.norm(forward, axis=-1, keepdims=True), 1e-9)
-
-
 class _Solver:
     def __init__(self, points: BodyPoints, fps: float, settings: BallSettings):
         self.p = points
@@ -90,29 +89,31 @@ class _Solver:
         sigma = 0.02 * fps
         self.vel = _smooth(points.palm_velocity, sigma)  # (F, 2, 3)
         self.height = points.height(points.palms)  # (F, 2)
+        self.held = points.held_ball(settings.radius)  # (F, 2, 3) a ball in each hand
 
     # ---- where the ball is while a hand (or both) has it ----
     def hand_ball(self, hand: int, frames) -> np.ndarray:
-        return self.p.palms[frames, hand] - np.array([0.0, 0.0, self.s.radius])
+        """Centre of the ball held in one hand: one radius out along the palm normal."""
+        return self.held[frames, hand]
 
     def hold_ball(self, frames) -> np.ndarray:
-        left, right = self.p.palms[frames, 0], self.p.palms[frames, 1]
-        mid = 0.5 * (left + right)
-        half = 0.5 * np.linalg.norm(left - right, axis=-1)
-        push = np.sqrt(np.maximum(self.s.radius ** 2 - half ** 2, 0.0))  # palms inside the ball: move it out
-        # Forward, made perpendicular to the palm line, so the ball touches both palms.
-        line = (left - right) / np.maximum(2 * half[..., None], 1e-9)
-        facing = _facing(self.p)[frames]
-        forward = np.concatenate([facing, np.zeros_like(half)[..., None]], axis=-1)
-        forward -= np.sum(forward * line, axis=-1, keepdims=True) * line
-        forward /= np.maximum(np.linalg.norm(forward, axis=-1, keepdims=True), 1e-9)
-        return mid + forward * push[..., None]
+        """Centre of the sphere both palms hold: from midway between the two one-hand centres, a
+        few fixed-point steps to where the sphere's surface touches both palms (least squares)."""
+        centre = self.held[frames].mean(axis=1)
+        palms = self.p.palms[frames]
+        for _ in range(HOLD_FIT_STEPS):
+            out = centre[:, None] - palms
+            dist = np.maximum(np.linalg.norm(out, axis=-1, keepdims=True), 1e-9)
+            centre = centre + np.mean((self.s.radius - dist) * out / dist, axis=1)
+        return centre
 
     # ---- event detection ----
     def holds(self) -> list[list[int]]:
-        spacing = np.linalg.norm(self.p.palms[:, 0] - self.p.palms[:, 1], axis=-1)
-        runs = intervals(spacing < HOLD_SPACING)
-        return [r for r in runs if (r[1] - r[0] + 1) >= HOLD_MIN_S * self.fps]
+        """Runs where one sphere touches both palms: each palm within radius + HOLD_MARGIN of the
+        centre midway between the one-hand centres, i.e. those centres within 2 HOLD_MARGIN."""
+        apart = np.linalg.norm(self.held[:, 0] - self.held[:, 1], axis=-1)
+        mask = debounce(apart < 2 * HOLD_MARGIN, int(round(HOLD_GAP_S * self.fps)), 1)
+        return [r for r in intervals(mask) if (r[1] - r[0] + 1) >= HOLD_MIN_S * self.fps]
 
     def dribble_releases(self, hold_mask: np.ndarray) -> list[tuple[int, int]]:
         vz = self.vel[..., 2]
@@ -238,16 +239,62 @@ class _Solver:
         self.holder[frames] = -1
         self.sol.flights.append((release, end + 1, *bounces[:-1]))
 
-    def shot_velocity(self, frame: int, start_pos) -> np.ndarray:
-        """A set shot towards a rim ahead of the facing direction (SHOT_TARGET), at SHOT_ANGLE_DEG."""
+    def release_velocity(self, frame: int) -> np.ndarray:
+        """The ball's velocity as the hands let go: slope of its held track just before `frame`."""
+        lo = max(frame - max(int(round(RELEASE_FIT_S * self.fps)), 2), 0)
+        t = np.arange(lo, frame + 1) / self.fps
+        return np.polyfit(t, self.pos[lo:frame + 1], 1)[0] if len(t) >= 2 else np.zeros(3)
+
+    def shot_end(self, release: int, start_pos, velocity) -> int:
+        """Last frame of a shot's known flight: until it falls back to its release height or
+        SHOT_FLIGHT_MAX_S, after which a rim or backboard we cannot see takes it."""
         g = self.s.gravity
-        theta = np.radians(SHOT_ANGLE_DEG)
-        d, rim = SHOT_TARGET
-        rise = rim - float(self.p.height(np.asarray(start_pos)))
-        denom = 2 * np.cos(theta) ** 2 * (d * np.tan(theta) - rise)
-        speed = np.sqrt(g * d ** 2 / denom) if denom > 0 else 7.0
-        facing = _facing(self.p)[frame]
-        return np.array([*(facing * speed * np.cos(theta)), speed * np.sin(theta)])
+        fall_back = 2 * max(float(velocity[2]), 0.0) / g
+        span = min(fall_back, SHOT_FLIGHT_MAX_S)
+        return min(release + int(span * self.fps), self.frames - 1)
+
+    def resting_start(self, start: int, kind: str, hand) -> int:
+        """A possession that begins low picked the ball up off the floor: it lay where it is lifted.
+
+        Returns the lift frame (the possession starts there) and writes the resting ball before
+        it; returns `start` unchanged when the ball was not that low."""
+        track = self.hold_ball if kind == "hold" else (lambda c: self.hand_ball(hand, c))
+        frames = np.arange(start, self.frames)
+        height = self.p.height(track(frames)) - self.s.radius
+        if height[0] > RESTING_HEIGHT:
+            return start
+        lift = start + int(np.argmax(height > RESTING_HEIGHT / 2)) if (height > RESTING_HEIGHT / 2).any() else start
+        rest = track(np.array([lift]))[0].copy()
+        rest[2] = float(self.p.floor_at(rest)) + self.s.radius
+        self.pos[:lift] = rest
+        self.holder[:lift] = -1
+        self.sol.events.append((lift, "pick", "both" if kind == "hold" else ("left", "right")[hand]))
+        return lift
+
+    def keeper(self, end: int):
+        """After a hold ends at `end`: the hand whose ball stays within CATCH_REACH of where the hold
+        left it for CARRY_TEST_S (a one-hand carry), or None."""
+        ahead = np.arange(end + 1, min(end + 1 + max(int(CARRY_TEST_S * self.fps), 1), self.frames))
+        if len(ahead) == 0:
+            return None
+        drift = np.linalg.norm(self.held[ahead] - self.pos[end], axis=-1).max(axis=0)
+        hand = int(np.argmin(drift))
+        return hand if drift[hand] <= CATCH_REACH else None
+
+    def final_catch(self, release: int, start_pos, velocity, hand: int):
+        """After the last dribble: the frame where the free ball comes back to the hand, or None."""
+        g = self.s.gravity
+        frames = np.arange(release + 1, self.frames)
+        tau = (frames - release) / self.fps
+        floor_z = float(self.p.floor_at(start_pos)) + self.s.radius
+        a = start_pos[2] - floor_z
+        t_hit = (velocity[2] + np.sqrt(velocity[2] ** 2 + 2 * g * max(a, 0.0))) / g
+        v_up = -self.s.restitution * (velocity[2] - g * t_hit)
+        rise = tau - t_hit
+        z = floor_z + v_up * rise - g * rise ** 2 / 2
+        ball = np.column_stack([start_pos[:2] + velocity[:2] * tau[:, None], z])
+        close = (rise > 0) & (np.linalg.norm(ball - self.hand_ball(hand, frames), axis=-1) < CATCH_REACH)
+        return int(frames[np.argmax(close)]) if close.any() else None
 
 
 def solve_ball(points: BodyPoints, fps: float, settings: BallSettings = BallSettings()) -> BallSolution:
@@ -258,14 +305,12 @@ def solve_ball(points: BodyPoints, fps: float, settings: BallSettings = BallSett
     hold_mask = np.zeros(F, dtype=bool)
     for s, e in hold_runs:
         hold_mask[s:e + 1] = True
-    # Possessions in time order: ("hand", start_hint, release frame, hand) or ("hold", start, end, shot).
+    # Possessions in time order: ("hand", start_hint, release frame, hand) or ("hold", start, end, None).
     possessions = [("hand", None, f, h) for f, h in sv.dribble_releases(hold_mask)]
-    for s, e in hold_runs:
-        shot = bool((sv.height[s:e + 1].max(axis=1) >= SHOT_HEIGHT).any())
-        possessions.append(("hold", s, e, shot))
+    possessions += [("hold", s, e, None) for s, e in hold_runs]
     possessions.sort(key=lambda p: p[2])
 
-    prev = None  # (kind, release frame, release pos, hand velocity) of the last possession
+    prev = None  # (kind, release frame, release pos, ball velocity) of the last possession
     contact_min = max(int(CONTACT_MIN_S * fps), 1)
     for kind, start_hint, end, extra in possessions:
         if prev is not None and prev[0] == "shot":
@@ -282,9 +327,10 @@ def solve_ball(points: BodyPoints, fps: float, settings: BallSettings = BallSett
             window = (start_hint, min(start_hint + int(0.15 * fps), end))  # palms must be together
         # Where does this possession start?
         if prev is None:
-            start = 0 if kind == "hand" else start_hint
-            if start > 0:
-                sol.unsolved.append([0, start - 1])
+            # A dribble seen first is in the hand from the clip's start; a hold starts where the palms
+            # close, with the ball lying on the floor before it when it starts that low, else unknown
+            # (a catch of a ball thrown in from outside the clip).
+            start = sv.resting_start(0 if kind == "hand" else start_hint, kind, extra)
         elif prev[0] == "hold_end":  # handed over directly from a hold
             start = prev[1] + 1
         else:
@@ -293,7 +339,8 @@ def solve_ball(points: BodyPoints, fps: float, settings: BallSettings = BallSett
             hi = min(release + int(FLIGHT_MAX_S * fps), window[1])
             found = sv.solve_flight(release, prev[2], prev[3], np.arange(lo, hi + 1), target, target_vel)
             if found is None:
-                sol.unsolved.append([release + 1, end])
+                sol.notes.append(f"frames {release + 1}-{end}: no one-bounce flight from the release at frame "
+                                 f"{release} reaches the hand")
                 prev = None
                 continue
             start, vz0, t1, v_xy, floor_z = found
@@ -304,25 +351,63 @@ def solve_ball(points: BodyPoints, fps: float, settings: BallSettings = BallSett
             sv.pos[frames] = sv.hand_ball(hand, frames)
             sv.holder[frames] = hand
             sol.events.append((end, "release", ("left", "right")[hand]))
-            prev = ("release", end, sv.pos[end].copy(), sv.vel[end, hand])
+            prev = ("release", end, sv.pos[end].copy(), sv.vel[end, hand], hand)
         else:
             sv.pos[frames] = sv.hold_ball(frames)
             sv.holder[frames] = 2
             sol.events.append((start, "hold", "both"))
-            if extra:
+            velocity = sv.release_velocity(end)
+            if end < F - 1 and sv.p.height(sv.pos[end]) >= SHOT_HEIGHT and velocity[2] >= SHOT_RISE:
                 sol.events.append((end, "shot", "both"))
-                prev = ("shot", end, sv.pos[end].copy(), None)
+                prev = ("shot", end, sv.pos[end].copy(), velocity, None)
             else:
-                prev = ("hold_end", end, sv.pos[end].copy(), sv.vel[end].mean(axis=0))
-    # After the last possession.
-    if prev is None:
-        if not sol.events:
-            sol.unsolved = [[0, F - 1]]
-    elif prev[0] == "shot":
-        sv.write_free_flight(prev[1], prev[2], sv.shot_velocity(prev[1], prev[2]), F - 1)
-    elif prev[0] == "release":
-        sv.write_free_flight(prev[1], prev[2], prev[3], F - 1)
-    elif prev[1] < F - 1:
-        sol.unsolved.append([prev[1] + 1, F - 1])
+                prev = ("hold_end", end, sv.pos[end].copy(), velocity, None)
+    _after_last(sv, prev)
     sol.unsolved = intervals(sv.holder == -2)
     return sol
+
+
+def _after_last(sv: _Solver, prev) -> None:
+    """The ball after the last possession: a shot's known flight, the last dribble's bounce back into
+    the hand (a final catch, carried to the end) or free bounces, or a one-hand carry after a hold."""
+    F, sol = sv.frames, sv.sol
+    if prev is None or prev[1] >= F - 1:
+        return
+    kind, release, start_pos, velocity, hand = prev
+    if kind == "shot":
+        if np.linalg.norm(velocity) > RELEASE_SPEED_MAX:
+            sol.notes.append(f"shot at frame {release}: release speed {np.linalg.norm(velocity):.1f} m/s is not a "
+                             "throw; its flight is left unsolved")
+            return
+        last = sv.shot_end(release, start_pos, velocity)
+        sv.write_free_flight(release, start_pos, velocity, last)
+        if last < F - 1:
+            sol.notes.append(f"frames {last + 1}-{F - 1}: after the shot the ball meets a rim or board the clip "
+                             "does not show")
+        return
+    if kind == "release":
+        catch = sv.final_catch(release, start_pos, velocity, hand)
+        if catch is None:
+            sv.write_free_flight(release, start_pos, velocity, F - 1)
+            return
+        lo, hi = max(release + int(FLIGHT_MIN_S * sv.fps), catch - 3), min(catch + 3, F - 1)
+        found = sv.solve_flight(release, start_pos, velocity, np.arange(lo, hi + 1),
+                                lambda c: sv.hand_ball(hand, c), lambda c: sv.vel[c, hand])
+        if found is None:
+            sv.write_free_flight(release, start_pos, velocity, F - 1)
+            return
+        catch, vz0, t1, v_xy, floor_z = found
+        sv.write_flight(release, catch, start_pos, vz0, t1, v_xy, floor_z)
+        sol.events.append((catch, "catch", ("left", "right")[hand]))
+        frames = np.arange(catch, F)
+        sv.pos[frames] = sv.hand_ball(hand, frames)
+        sv.holder[frames] = hand
+        return
+    # After a hold that is not a shot: the hand that keeps the ball closest to where the hold left it.
+    keeper = sv.keeper(release)
+    if keeper is None:
+        return
+    frames = np.arange(release + 1, F)
+    sv.pos[frames] = sv.hand_ball(keeper, frames)
+    sv.holder[frames] = keeper
+    sol.events.append((release + 1, "carry", ("left", "right")[keeper]))

@@ -16,12 +16,18 @@ from . import quat
 from .ball import BALL_RADIUS_M
 from .clip import Clip
 from .errors import CourtsideError
-from .roles import missing_roles
+from .roles import classify, missing_roles
 from .skeleton import forward_kinematics
 
 CONTACT_BONES = ("left_foot", "right_foot", "left_hand", "right_hand", "ball")
 FLOOR_PERCENTILE = 2.0
 MIN_FRAMES = 2  # velocities need two frames; core.analysis asks for the phase fit's minimum
+# Where a held ball sits on a hand with finger bases (docs/ball.md, measured on tracked-ball mocap):
+# its centre is out along the palm normal by one radius plus the finger pads it rests on, and
+# forward of the wrist / toward the thumb by these multiples of the wrist-knuckle distance.
+PAD_THICKNESS_M = 0.025
+HELD_ALONG_KNUCKLES = 1.6
+HELD_TOWARD_THUMB = 1.05
 
 
 @dataclass
@@ -62,10 +68,15 @@ class BodyPoints:
     """World points the contacts are measured at, (F, 2, 3) each: [left, right]."""
 
     feet: np.ndarray
-    palms: np.ndarray
+    palms: np.ndarray  # where the ball touches the hand
+    palm_normals: np.ndarray  # unit, out of the palm: a held ball's centre is palms + radius * normal
     palm_velocity: np.ndarray
     root: np.ndarray  # (F, 3) hips
     floor_plane: np.ndarray  # (a, b, c): the floor is z = a x + b y + c
+
+    def held_ball(self, radius: float) -> np.ndarray:
+        """(F, 2, 3) centre of a ball held in each hand."""
+        return self.palms + radius * self.palm_normals
 
     def floor_at(self, points: np.ndarray) -> np.ndarray:
         """Floor height under points (..., 2 or 3)."""
@@ -152,6 +163,60 @@ def check_length(clip: Clip, need: int = MIN_FRAMES) -> None:
                              clip.source)
 
 
+def _unit(v: np.ndarray) -> np.ndarray:
+    return v / np.maximum(np.linalg.norm(v, axis=-1, keepdims=True), 1e-9)
+
+
+def finger_bases(names, parents, hand: int) -> tuple[int, int] | None:
+    """(index, pinky) base joints under `hand` (the ones nearest the hand), or None."""
+    found = {}
+    for j in range(len(names)):
+        depth, p = 0, j
+        while p >= 0 and p != hand:
+            p, depth = parents[p], depth + 1
+        if p != hand or classify(names[j])[1] != "finger":
+            continue
+        key = names[j].lower()
+        for finger, words in (("index", ("index",)), ("pinky", ("pinky", "little"))):
+            if any(w in key for w in words) and depth < found.get(finger, (1 << 30, 0))[0]:
+                found[finger] = (depth, j)
+    if "index" in found and "pinky" in found:
+        return found["index"][1], found["pinky"][1]
+    return None
+
+
+def palm_frames(wrist, index, pinky, left: bool, ball_radius: float):
+    """(contact point, normal) of a hand from its wrist and index / pinky bases, (F, 3) each.
+
+    The normal (index - wrist) x (pinky - wrist) points out of a right palm; mirrored for the left.
+    """
+    normal = _unit(np.cross(index - wrist, pinky - wrist) * (-1.0 if left else 1.0))
+    knuckles = 0.5 * (index + pinky) - wrist
+    reach = np.linalg.norm(knuckles, axis=-1, keepdims=True)
+    along = knuckles / np.maximum(reach, 1e-9)
+    thumb = index - pinky
+    thumb = _unit(thumb - np.sum(thumb * along, -1, keepdims=True) * along
+                  - np.sum(thumb * normal, -1, keepdims=True) * normal)
+    centre = (wrist + reach * (HELD_ALONG_KNUCKLES * along + HELD_TOWARD_THUMB * thumb)
+              + (ball_radius + PAD_THICKNESS_M) * normal)
+    return centre - ball_radius * normal, normal
+
+
+def hand_bone_frames(wrist, toward_fingers, settings: ContactSettings):
+    """Fallback without finger bases: the palm `hand_offset` along the hand bone, the normal the
+    direction across the bone nearest straight down (a dribbling palm faces the floor)."""
+    down = np.array([0.0, 0.0, -1.0])
+    normal = down - np.sum(down * toward_fingers, -1, keepdims=True) * toward_fingers
+    flat = np.linalg.norm(normal, axis=-1) < 1e-6  # bone pointing straight down: any horizontal normal
+    normal[flat] = np.array([1.0, 0.0, 0.0])
+    return wrist + settings.hand_offset * toward_fingers, _unit(normal)
+
+
+def _assemble(feet, palms, normals, root, fps: float) -> BodyPoints:
+    return BodyPoints(feet=feet, palms=palms, palm_normals=normals, palm_velocity=np.gradient(palms, axis=0) * fps,
+                      root=root, floor_plane=fit_floor(feet, fps))
+
+
 def body_points(clip: Clip, settings: ContactSettings = ContactSettings()) -> BodyPoints:
     missing = missing_roles(clip.roles)
     if missing:
@@ -162,20 +227,64 @@ def body_points(clip: Clip, settings: ContactSettings = ContactSettings()) -> Bo
     toes = [sk.index(clip.roles.get(f"{side}_toe") or clip.roles[f"{side}_foot"]) for side in ("left", "right")]
     hands = [sk.index(clip.roles[f"{side}_hand"]) for side in ("left", "right")]
     hips = sk.index(clip.roles["hips"])
-    g_rot, g_pos = _world_of(clip, toes + hands + [hips])
-    feet, palms = [], []
+    fingers = [finger_bases(sk.names, sk.parents, h) for h in hands]
+    extra = [j for pair in fingers if pair for j in pair]
+    g_rot, g_pos = _world_of(clip, toes + hands + [hips] + extra)
+    feet, palms, normals = [], [], []
     for k, j in enumerate(toes):
         tail = sk.tails[j]
         if np.isnan(tail[0]):  # no End Site: the toe (or foot) joint itself
             feet.append(g_pos[:, k])
         else:
             feet.append(g_pos[:, k] + quat.rotate(g_rot[:, k], tail))
-    for k, h in enumerate(hands, start=2):
-        palms.append(g_pos[:, k] + settings.hand_offset * quat.rotate(g_rot[:, k], _first_child_direction(clip, h)))
-    feet = np.stack(feet, axis=1)
-    palms = np.stack(palms, axis=1)
-    return BodyPoints(feet=feet, palms=palms, palm_velocity=np.gradient(palms, axis=0) * clip.fps,
-                      root=g_pos[:, 4], floor_plane=fit_floor(feet, clip.fps))
+    column = 5
+    for k, h in enumerate(hands):
+        if fingers[k]:
+            palm, normal = palm_frames(g_pos[:, 2 + k], g_pos[:, column], g_pos[:, column + 1], k == 0,
+                                       settings.ball_radius)
+            column += 2
+        else:
+            along = quat.rotate(g_rot[:, 2 + k], _first_child_direction(clip, h))
+            palm, normal = hand_bone_frames(g_pos[:, 2 + k], along, settings)
+        palms.append(palm)
+        normals.append(normal)
+    return _assemble(np.stack(feet, axis=1), np.stack(palms, axis=1), np.stack(normals, axis=1), g_pos[:, 4],
+                     clip.fps)
+
+
+def body_points_from_positions(positions: np.ndarray, names, parents, fps: float,
+                               settings: ContactSettings = ContactSettings()) -> BodyPoints:
+    """BodyPoints straight from joint world positions (F, J, 3) with joint names and parents."""
+    positions = np.asarray(positions, dtype=np.float64)
+    parents = np.asarray(parents)
+    kinds = [classify(n) for n in names]
+
+    def first(side, *roles):
+        for role in roles:
+            for j, kind in enumerate(kinds):
+                if kind == (side, role):
+                    return j
+        raise CourtsideError(f"no {side or ''} {'/'.join(roles)} joint among the positions' names")
+
+    hips = next((j for j, p in enumerate(parents) if p < 0), None)
+    feet, palms, normals = [], [], []
+    for side in ("left", "right"):
+        feet.append(positions[:, first(side, "toe", "foot")])
+        hand = first(side, "hand")
+        pair = finger_bases(names, parents, hand)
+        if pair:
+            palm, normal = palm_frames(positions[:, hand], positions[:, pair[0]], positions[:, pair[1]],
+                                       side == "left", settings.ball_radius)
+        else:
+            child = next((j for j, p in enumerate(parents) if p == hand), None)
+            if child is None:
+                raise CourtsideError(f"the {side} hand has no child joint to point the palm")
+            palm, normal = hand_bone_frames(positions[:, hand], _unit(positions[:, child] - positions[:, hand]),
+                                            settings)
+        palms.append(palm)
+        normals.append(normal)
+    return _assemble(np.stack(feet, axis=1), np.stack(palms, axis=1), np.stack(normals, axis=1),
+                     positions[:, hips], fps)
 
 
 def foot_contacts(points: BodyPoints, fps: float, settings: ContactSettings = ContactSettings()) -> np.ndarray:

@@ -11,6 +11,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .ball import BALL_RADIUS_M
 from .contacts import from_intervals, intervals
 from .errors import CourtsideError
 
@@ -21,6 +22,9 @@ DRIBBLE_GAP_S = 1.0  # flight between hand contacts of at most this is still dri
 SHOOT_HEIGHT = 1.5  # m above the floor
 SHOOT_RISE = 0.5  # m/s
 SHOOT_WINDOW_S = 1.0
+BALL_RADIUS_MARGIN = 0.05  # m: a ball centre this close above radius height touches the floor
+BOUNCE_SPEED = 1.0  # m/s vertical: a low ball moving this fast bounces (not resting before a pick-up)
+BOUNCE_WINDOW_S = 0.1  # ... within this of its low point
 
 
 def _smoothstep(x):
@@ -67,12 +71,24 @@ def auto_labels(root: np.ndarray, ball: np.ndarray | None, hand_contacts: np.nda
     one_hand = hand_contacts.sum(axis=1) == 1
     near = np.zeros(frames, dtype=bool)
     near[known] = np.linalg.norm(ball[known, :2] - root[known, :2], axis=-1) <= DRIBBLE_RADIUS
-    dribble = _fill_short_gaps(one_hand & near, int(DRIBBLE_GAP_S * fps)) & known
-    hold = hand_contacts.all(axis=1)
+    vz = np.gradient(np.where(known, ball[:, 2], np.nan)) * fps
+    low = known & (ball[:, 2] - floor < BALL_RADIUS_M + BALL_RADIUS_MARGIN)
+    fast = np.abs(np.nan_to_num(vz)) >= BOUNCE_SPEED
+    bounce = low & (np.convolve(fast, np.ones(2 * int(round(BOUNCE_WINDOW_S * fps)) + 1), mode="same") > 0)
+    # A one-hand touch is a dribble when the ball bounces within DRIBBLE_GAP_S before or after it;
+    # otherwise the hand carries the ball, which the paper counts as a hold.
+    gap = int(DRIBBLE_GAP_S * fps)
+    touches = one_hand & near
+    dribbling = np.zeros(frames, dtype=bool)
+    carry = np.zeros(frames, dtype=bool)
+    for start, end in intervals(touches):
+        bounced = bounce[max(0, start - gap):start].any() or bounce[end + 1:end + 1 + gap].any()
+        (dribbling if bounced else carry)[start:end + 1] = True
+    dribble = _fill_short_gaps(dribbling, gap) & known
+    hold = hand_contacts.all(axis=1) | (carry & ~dribble)
     # Shoot: the frames before the ball leaves the hands high and rising.
     shoot = np.zeros(frames, dtype=bool)
     in_hand = hand_contacts.any(axis=1)
-    vz = np.gradient(np.where(known, ball[:, 2], np.nan)) * fps
     for _, end in intervals(in_hand):
         after = min(end + 1, frames - 1)
         if known[after] and ball[after, 2] - floor[after] >= SHOOT_HEIGHT and vz[after] >= SHOOT_RISE:

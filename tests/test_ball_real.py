@@ -1,0 +1,100 @@
+"""Ball reconstruction on analytic hands and on real tracked-ball mocap (../shared/data/ballplay).
+
+The analytic cases have known answers (palm normal, held-ball centre, two-hand sphere); the ballplay
+rows guard what benchmarks/bench_ball.py measured (docs/ball.md), not the issue's targets where they
+are not met yet."""
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from addon.core.ballsolve import BallSettings, _Solver, solve_ball
+from addon.core.contacts import (HELD_ALONG_KNUCKLES, HELD_TOWARD_THUMB, PAD_THICKNESS_M, body_points_from_positions,
+                                 palm_frames)
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
+import bench_ball  # noqa: E402
+
+R = BallSettings().radius
+
+
+def test_palm_normal_and_held_centre_of_a_flat_right_hand():
+    """Right hand palm down, fingers along +x: index base at +y (thumb side), pinky at -y."""
+    wrist = np.array([[0.0, 0.0, 1.0]])
+    index, pinky = wrist + [0.09, 0.03, 0.0], wrist + [0.09, -0.03, 0.0]
+    palm, normal = palm_frames(wrist, index, pinky, left=False, ball_radius=R)
+    np.testing.assert_allclose(normal, [[0, 0, -1]], atol=1e-12)
+    centre = palm + R * normal
+    expected = wrist + [0.09 * HELD_ALONG_KNUCKLES, 0.09 * HELD_TOWARD_THUMB, -(R + PAD_THICKNESS_M)]
+    np.testing.assert_allclose(centre, expected, atol=1e-12)
+    # the mirrored left hand: index at -y; its normal points down too
+    _, left_normal = palm_frames(wrist * [1, -1, 1], index * [1, -1, 1], pinky * [1, -1, 1], left=True, ball_radius=R)
+    np.testing.assert_allclose(left_normal, [[0, 0, -1]], atol=1e-12)
+
+
+def _two_hands(apart: float, frames=60):
+    """Positions of a tiny skeleton: palms facing each other across x, the ball between them."""
+    names = ["Pelvis", "L_Toe", "R_Toe", "L_Wrist", "L_Index1", "L_Pinky1", "R_Wrist", "R_Index1", "R_Pinky1"]
+    parents = [-1, 0, 0, 0, 3, 3, 0, 6, 6]
+    P = np.zeros((frames, len(names), 3))
+    P[:, 0] = [0, 0, 1.0]
+    P[:, 1] = [0, 0.1, 0.0]
+    P[:, 2] = [0, -0.1, 0.0]
+    half = apart / 2
+    # right hand at -x, palm facing +x (normal +x): fingers up (+z), index toward +y
+    P[:, 6] = [-half, 0, 1.0]
+    P[:, 7] = [-half, 0.03, 1.09]
+    P[:, 8] = [-half, -0.03, 1.09]
+    # left hand at +x, palm facing -x, mirrored
+    P[:, 3] = [half, 0, 1.0]
+    P[:, 4] = [half, 0.03, 1.09]
+    P[:, 5] = [half, -0.03, 1.09]
+    return P, names, parents
+
+
+def test_two_hand_hold_is_a_sphere_test():
+    """Palms 2 (radius + pads) apart touch one sphere: a hold whose centre is midway; far apart: none."""
+    P, names, parents = _two_hands(2 * (R + PAD_THICKNESS_M))
+    points = body_points_from_positions(P, names, parents, 60.0)
+    sv = _Solver(points, 60.0, BallSettings())
+    assert sv.holds() == [[0, 59]]
+    centre = sv.hold_ball(np.arange(60))
+    np.testing.assert_allclose(centre[:, 0], 0.0, atol=1e-9)
+    gaps = np.linalg.norm(points.palms - centre[:, None], axis=-1) - R
+    assert np.abs(gaps).max() < 1e-6  # the sphere touches both palms
+    P, names, parents = _two_hands(0.6)
+    assert _Solver(body_points_from_positions(P, names, parents, 60.0), 60.0, BallSettings()).holds() == []
+
+
+@pytest.fixture(scope="module")
+def results():
+    return [bench_ball.evaluate(c) for c in bench_ball.ballplay_clips()]
+
+
+def test_every_ballplay_clip_is_solved_somewhere_and_none_refused(results):
+    assert len(results) == 51
+    assert all(r.refused is None for r in results)
+    summary = bench_ball.summarise(results)
+    assert summary.recall >= 0.85 and summary.precision >= 0.84  # measured 0.87 / 0.86 (before: 0.24 / 0.70)
+
+
+def test_dribbling_ball_error_and_bounces(results):
+    s = bench_ball.summarise([r for r in results if r.group == "dribble"])
+    assert s.median <= 0.10 and s.p90 <= 0.45  # measured 0.096 / 0.431 (before 0.187 / 0.748)
+    found, real, matched = s.bounces
+    assert matched >= 14 and s.bounce_ms <= 20  # measured 14 of 17, 6 ms
+
+
+def test_pick_ups_and_catches_hold_the_ball(results):
+    for group in ("pick", "catch", "rebound"):
+        s = bench_ball.summarise([r for r in results if r.group == group])
+        assert s.recall >= 0.8 and s.median <= 0.05, group  # before: recall 0.07-0.23, median 0.56-1.32 m
+
+
+def test_a_clip_starting_with_the_ball_in_the_air_is_not_forced_into_the_hand():
+    clip = bench_ball.ballplay_clips(["catch__003_008pickle_catch_012"])[0]
+    sol = solve_ball(bench_ball.points_of(clip), clip.fps)
+    assert sol.unsolved and sol.unsolved[0][0] == 0  # before the catch: unknown, reported
+    catch = sol.unsolved[0][1] + 1
+    assert not clip.contact[:max(catch - 2, 0)].any()
