@@ -1,8 +1,14 @@
 """Bone roles and left/right mirror pairs, detected from joint names.
 
-Works for CMU (MotionBuilder-friendly: LeftUpLeg, LHipJoint, LThumb), Mixamo (mixamorig:LeftArm),
-3ds Max Biped (Bip01 L Thigh), Blender (thigh.L, hand_l) and the paper's 26-bone set. Roles are a
-plain dict of names, so users can edit them and they serialise into the sidecar as they are.
+Works for CMU (MotionBuilder-friendly: LeftUpLeg, LHipJoint, LThumb; ASF: lfemur, lhand), Mixamo
+(mixamorig:LeftArm), 3ds Max Biped (Bip01 L Thigh) and 3ds Max BVH (LeftHip, LeftCollar, lhand,
+LFingers), Blender (thigh.L, hand_l), keypoint sets (L_Wrist, left_wrist, L_Ankle, Pelvis) and the
+paper's 26-bone set. Roles are a plain dict of names, so users can edit them and they serialise
+into the sidecar as they are.
+
+Keypoint and 3ds Max skeletons name a joint after the point it sits at: `L_Hip` / `LeftShoulder`
+start the upper leg / upper arm there. So a hip or shoulder joint is the upper leg / upper arm
+when its side has no joint named as one (`detect_roles` resolves this from the hierarchy).
 """
 from __future__ import annotations
 
@@ -17,13 +23,13 @@ REQUIRED_ROLES = ("hips", "head", "left_hand", "right_hand", "left_foot", "right
 
 # Base names (side token removed, lower case, separators removed) -> limb role.
 _LIMB_PATTERNS = [
-    ("finger", r"(finger|thumb|index|middle|ring|pinky|little|hand(index|thumb|middle|ring|pinky))(base)?\d*"),
-    ("toe", r"(toebase|toes?|toe_?end|ball(of)?foot)\d*"),
+    ("finger", r"(fingers?|thumb|index|middle|ring|pinky|little|hand(index|thumb|middle|ring|pinky))(base)?\d*"),
+    ("toe", r"(toebase|(big|small)?toes?|toe_?end|ball(of)?foot|footindex)\d*"),
     ("upper_leg", r"(upleg|upperleg|thigh|femur)\d*"),
     ("lower_leg", r"(leg|lowerleg|calf|shin|knee|tibia)\d*"),
     ("foot", r"(foot|ankle)\d*"),
-    ("shoulder", r"(shoulder|clavicle|collar)\d*"),
-    ("forearm", r"(forearm|lowerarm|elbow)\d*"),
+    ("shoulder", r"(shoulder|clavicle|collar|thorax)\d*"),
+    ("forearm", r"(forearm|lowerarm|elbow|radius)\d*"),
     ("upper_arm", r"(arm|upperarm|humerus)\d*"),
     ("hand", r"(hand|wrist)\d*"),
     ("hip_joint", r"(hipjoint|hip)\d*"),
@@ -31,10 +37,13 @@ _LIMB_PATTERNS = [
 _CENTER_PATTERNS = [
     ("hips", r"(hips|pelvis|root|hip)"),
     ("head", r"head"),
-    ("neck", r"neck\d*"),
-    ("spine", r"(spine|chest|upperchest|lowerback|abdomen|torso|back)\d*"),
+    ("neck", r"(lower|upper)?neck\d*"),
+    ("spine", r"(spine|chest|upperchest|lowerback|upperback|abdomen|torso|back|thorax)\d*"),
 ]
 BALL_NAMES = re.compile(r"^(basket)?ball\d*$")
+# Body words that a bare lower-case side letter may precede (ASF / 3ds Max BVH: lhand, rfemur, lhipjoint).
+_PREFIXED_WORDS = ("hipjoint|hip|femur|upleg|thigh|knee|tibia|leg|shin|calf|ankle|foot|toes?|clavicle|collar|shoulder|"
+                   "humerus|uparm|arm|elbow|radius|forearm|wrist|hand|fingers?|thumb|index|middle|ring|pinky")
 
 # Side tokens, tried in order: (regex with one group for the side letter/word, left, right).
 _SIDE_RULES = [
@@ -47,6 +56,7 @@ _SIDE_RULES = [
     (re.compile(r"[._\-]([lr])$"), "l", "r"),  # hand_l
     (re.compile(r"^(?:[^:]*:)?([LR])(?=[A-Z_.\- ])"), "L", "R"),  # LHipJoint, LThumb, R_Hand
     (re.compile(r"^(?:[^:]*:)?([lr])(?=[_.\-])"), "l", "r"),  # l_hand
+    (re.compile(rf"^(?:[^:]*:)?([lr])(?=(?:{_PREFIXED_WORDS})\d*$)"), "l", "r"),  # lhand, rfemur
 ]
 
 
@@ -124,14 +134,35 @@ def mirror_permutation(names, pairs) -> np.ndarray:
     return perm
 
 
+def joint_kinds(skeleton: Skeleton) -> list[tuple[str | None, str | None]]:
+    """(side, role) per joint: `classify` by name, then the hierarchy where names are ambiguous.
+
+    A side without a joint named as the upper arm (leg) takes the forearm's (lower leg's) nearest
+    named ancestor as it when that one is named as a shoulder (hip): keypoint `L_Shoulder` under
+    `L_Thorax`, 3ds Max `LeftShoulder` under `LeftCollar`, `LeftHip` above `LeftKnee`.
+    """
+    kinds = [classify(n) for n in skeleton.names]
+    for side in ("left", "right"):
+        for upper, lower, named_as in (("upper_arm", "forearm", "shoulder"), ("upper_leg", "lower_leg", "hip_joint")):
+            if (side, upper) in kinds or (side, lower) not in kinds:
+                continue
+            j = int(skeleton.parents[kinds.index((side, lower))])
+            while j >= 0 and kinds[j][1] is None:
+                j = int(skeleton.parents[j])
+            if j >= 0 and kinds[j] == (side, named_as):
+                kinds[j] = (side, upper)
+    return kinds
+
+
 def detect_roles(skeleton: Skeleton) -> dict:
     """Role -> joint name (or list of names for 'spine' and 'posture').
 
     Limb roles are the first (closest to the root) joint of each kind per side; the spine chain is
-    the path from the hips to the head; the posture set is every joint but fingers and the ball.
+    the path from the hips to the head; the posture set is every joint but fingers, the ball and
+    whatever hangs below a hand (the hand's own extra joints: 3ds Max `lhand` under `LeftWrist`).
     """
     roles: dict = {}
-    kinds = [classify(n) for n in skeleton.names]
+    kinds = joint_kinds(skeleton)
     for j, (side, role) in enumerate(kinds):
         if role is None:
             continue
@@ -151,7 +182,12 @@ def detect_roles(skeleton: Skeleton) -> dict:
             chain.append(skeleton.names[j])
             j = skeleton.parents[j]
         roles["spine"] = chain[::-1]
-    roles["posture"] = [n for n, (side, role) in zip(skeleton.names, kinds) if role not in ("finger", "ball")]
+    below_hand = np.zeros(len(skeleton), dtype=bool)
+    hands = {skeleton.index(roles[k]) for k in ("left_hand", "right_hand") if k in roles}
+    for j, p in enumerate(skeleton.parents):  # parents come first
+        below_hand[j] = p >= 0 and (p in hands or below_hand[p])
+    roles["posture"] = [n for n, (side, role), below in zip(skeleton.names, kinds, below_hand)
+                        if role not in ("finger", "ball") and not below]
     ball = [n for n, (_, role) in zip(skeleton.names, kinds) if role == "ball"]
     if ball:
         roles["ball"] = ball[0]
