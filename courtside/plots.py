@@ -21,6 +21,10 @@ def plot_analysis(analysis, path: Path) -> Path:
     fig, axes = plt.subplots(bones + 1, 1, figsize=(12, 2.0 * (bones + 1)), sharex=True)
     for b, ax in enumerate(axes[:bones]):
         ax.fill_between(t, 0, analysis.contacts[:, b], step="mid", color="0.85", label="contact")
+        if ph is None:  # a clip too short for local phases: its contacts alone
+            ax.set_ylabel(CONTACT_BONES[b].replace("_", " "))
+            ax.set_title(f"{CONTACT_BONES[b]}: no phases ({analysis.phases_missing})", fontsize=9, loc="left")
+            continue
         ax.plot(t, 0.5 + 0.5 * np.clip(ph.filtered[:, b], -1, 1) / max(np.abs(ph.filtered[:, b]).max(), 1e-9),
                 color="tab:blue", lw=1, label="filtered signal")
         ax.plot(t, ph.phase[:, b], color="tab:orange", lw=1, label="phase (cycles)")

@@ -15,6 +15,6 @@ def take_from_clip(clip, analysis=None, name: str | None = None) -> Take:
     if analysis is not None:
         take.ball = analysis.ball if analysis.ball is not None else clip.ball
         take.contacts = analysis.contacts.astype(np.float32)
-        take.phases = analysis.phases.vectors
+        take.phases = None if analysis.phases is None else analysis.phases.vectors
         take.labels = analysis.label_values
     return take.validate()

@@ -71,3 +71,22 @@ def test_analyze_contact_thresholds_from_the_command_line(cmu, tmp_path):
     side = read_sidecar(tmp_path / "06_02.courtside.json")
     assert side["contacts"]["settings"]["foot_height"] == 0.001
     assert side["contacts"]["intervals"]["left_foot"] == []  # nothing is within a millimetre of the floor
+
+
+def _first_frames(source, target, frames):
+    """A BVH of the first `frames` motion frames of `source` (the same hierarchy)."""
+    lines = source.read_text().splitlines()
+    start = next(i for i, line in enumerate(lines) if line.strip().startswith("Frame Time"))
+    header = [f"Frames: {frames}" if line.strip().startswith("Frames:") else line for line in lines[:start + 1]]
+    target.write_text("\n".join(header + lines[start + 1:start + 1 + frames]) + "\n")
+    return target
+
+
+def test_analyze_a_clip_too_short_for_phases_still_reports_and_plots(cmu, tmp_path):
+    short = _first_frames(cmu / "06_02.bvh", tmp_path / "short.bvh", 56)  # under the 61 frames phases need
+    result = courtside("analyze", short, "--plot", tmp_path / "plots")
+    assert result.returncode == 0, result.stderr
+    assert "phases: missing" in result.stdout
+    side = read_sidecar(tmp_path / "short.courtside.json")
+    assert side["phases"]["missing"] and side["labels"]["segments"] is not None
+    assert (tmp_path / "plots" / "short.png").stat().st_size > 10_000

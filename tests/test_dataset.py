@@ -107,3 +107,15 @@ def test_each_sidecar_is_read_once_and_its_decisions_apply(cmu, tmp_path, monkey
                        atol=1e-6)
     actions = arrays["Y"][:, layout.output("root")][:, -len(LABELS):]  # the next frame's labels
     assert (actions[:40].argmax(axis=1) == LABELS.index("hold")).all()  # 40 rows at 30 Hz: 160 source frames
+
+
+def test_a_clip_too_short_for_phases_gives_no_rows_and_the_rest_builds(cmu, tmp_path):
+    from test_cli import _first_frames
+
+    library = tmp_path / "library"
+    library.mkdir()
+    (library / "06_06.bvh").write_bytes((cmu / "06_06.bvh").read_bytes())
+    _first_frames(cmu / "06_02.bvh", library / "short.bvh", 56)
+    layout, arrays, meta = build_dataset(DatasetSettings(paths=[str(library)], mirror=False, shifts=1))
+    assert {v["clip"] for v in meta["variants"]} == {"06_06"}
+    assert len(arrays["X"]) > 0 and np.isfinite(arrays["X"]).all()

@@ -52,6 +52,8 @@ class ClipVariant:
 
 def variant_features(analysis: ClipAnalysis, layout: FeatureLayout, fps: float, shift: int, mirrored: bool):
     """(X, G, Y) rows for one variant: frames 0 .. F-2 of the 30 Hz clip (each row predicts the next)."""
+    if analysis.phases is None:  # too short for local phases: the gating network has no input for it
+        return None
     clip = analysis.clip
     frames = picked_frames(clip, fps, shift)  # the analysis at the frames resample keeps
     contacts = analysis.contacts[frames].astype(float)

@@ -63,6 +63,8 @@ def _report(analysis, side_file, args) -> str:
     clip = analysis.clip
     freqs = []
     for b, bone in enumerate(CONTACT_BONES):
+        if analysis.phases is None:
+            break
         active = analysis.phases.amplitude[:, b] > 0
         f = float(np.median(analysis.phases.frequency[active, b])) if active.any() else 0.0
         freqs.append(f"{bone} {f:.2f}")
@@ -71,7 +73,7 @@ def _report(analysis, side_file, args) -> str:
             f"reconstructed {100 * sol.solved_fraction:.0f}% "
             f"({sum(k == 'release' for _, k, _ in sol.events)} dribbles, {sum(k == 'shot' for _, k, _ in sol.events)} shots)")
     lines = [f"{clip.name}: {clip.frames} frames, ball {ball}",
-             f"  phase Hz: {', '.join(freqs)}",
+             f"  phase Hz: {', '.join(freqs)}" if freqs else f"  phases: missing ({analysis.phases_missing})",
              "  labels: " + ", ".join(f"{s.label} {s.start}-{s.end}" for s in analysis.segments[:12])
              + (" ..." if len(analysis.segments) > 12 else "")]
     lines += [f"  note: {n}" for n in analysis.notes]

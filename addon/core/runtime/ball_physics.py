@@ -15,7 +15,13 @@ import math
 
 import numpy as np
 
-from ..ballsolve import GRAVITY, SHOT_ANGLE_DEG, SHOT_TARGET
+from ..ballsolve import GRAVITY
+
+# The live shot: with no rim in the scene, a shoot press launches towards a free throw's rim
+# (4.6 m ahead, 3.05 m up) at a 52 degree arc. The analysis of mocap no longer uses a rim: it takes
+# the hands' own release velocity (docs/ball.md).
+SHOT_TARGET = (4.6, 3.05)
+SHOT_ANGLE_DEG = 52.0
 from ..contacts import CONTACT_BONES
 from ..features import FRAME_S
 from .encode import BALL_OUTPUT, PAST, unweigh
