@@ -14,19 +14,24 @@ from .ball import TRACK_EXTENSIONS, attach_track_file, split_ball_joint
 from .bvh import read_bvh
 from .clip import Clip, clip_from_bvh
 from .errors import CourtsideError
-from .sidecar import read_sidecar, sidecar_path
+from .positions import POSITION_EXTENSIONS, clip_from_positions, holds_joint_positions, read_positions
+from .sidecar import SUFFIX as SIDECAR_SUFFIX, read_sidecar, sidecar_path
 from .tpose import detect_tpose, remove_frame
 
-MOCAP_EXTENSIONS = (".bvh",)  # what core reads; FBX goes through Blender's importer (addon/blender)
+# What core reads (joint positions: core/positions.py); FBX goes through Blender's importer (addon/blender).
+MOCAP_EXTENSIONS = (".bvh",) + POSITION_EXTENSIONS
 BLENDER_MOCAP_EXTENSIONS = (".bvh", ".fbx")
 
 
 def find_mocap(paths, extensions=MOCAP_EXTENSIONS) -> list[Path]:
-    """Mocap files among `paths` (files, or folders searched one level deep), sorted, unique."""
+    """Mocap files among `paths` (files, or folders searched one level deep), sorted, unique. In a
+    folder, an npz / CSV / JSON counts only when it holds joints (not a sidecar, ball track or model)."""
     found = []
     for p in map(Path, paths):
         if p.is_dir():
-            found += [c for c in sorted(p.iterdir()) if c.suffix.lower() in extensions and c.is_file()]
+            found += [c for c in sorted(p.iterdir()) if c.suffix.lower() in extensions and c.is_file()
+                      and (c.suffix.lower() not in POSITION_EXTENSIONS
+                           or (not c.name.endswith(SIDECAR_SUFFIX) and holds_joint_positions(c)))]
         else:
             found.append(p)
     seen, unique = set(), []
@@ -89,7 +94,13 @@ def load_clip(path, *, remove_tpose: bool = True, sidecar_folder=None, use_sidec
     if sidecar is None and use_sidecar:
         sidecar = read_sidecar(side_file)
     scale = (sidecar or {}).get("unit_scale")
-    clip = clip_from_bvh(read_bvh(path), unit_scale=scale)
+    if path.suffix.lower() in POSITION_EXTENSIONS:
+        data = read_positions(path)
+        if ((sidecar or {}).get("ball") or {}).get("source") == "none":
+            data = replace(data, ball=None)  # the user chose the ball reconstructed from the hands
+        clip = clip_from_positions(data, unit_scale=scale)
+    else:
+        clip = clip_from_bvh(read_bvh(path), unit_scale=scale)
     return prepare_clip(clip, sidecar, remove_tpose, side_file)
 
 
