@@ -276,8 +276,8 @@ def test_bad_npz_names_the_file_and_the_problem(tmp_path, case):
     if case == "stretchy bone":
         world = human_positions(frames=12)[1].copy()
         shin = world[:, 3] - world[:, 2]
-        world[:, 3:5] += (np.linspace(0, 0.3, 12)[:, None] * shin / np.linalg.norm(shin, axis=-1, keepdims=True))[:, None]
-        changes, message = {"positions": world}, r"bone L_Knee -> L_Ankle changes length from 0.41 to 0.71 \(median 0.5"
+        world[4:7, 3:5] += 0.6 * (shin / np.linalg.norm(shin, axis=-1, keepdims=True))[4:7, None]  # 3 frames' jump
+        changes, message = {"positions": world}, r"bone L_Knee -> L_Ankle changes length from 0.41 to 1.01 \(median 0.41\)"
     path = _npz(tmp_path / "bad.npz", **changes)
     with pytest.raises(CourtsideError, match=message) as info:
         clip_from_positions(read_positions(path))

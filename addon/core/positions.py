@@ -39,12 +39,13 @@ POSITION_EXTENSIONS = (".npz", ".csv", ".json")
 NPZ_KEYS = ("positions", "names", "parents", "fps")
 MIN_BONE_M = 1e-6  # a joint on top of its parent (3ds Max `lhand` under the wrist) gives no direction
 PLANE_MIN = 0.1  # second / first singular value of the child offsets: below it they are one direction
-STRETCH_MAX = 0.2  # a bone farther than this share of its median length (and STRETCH_FLOOR_M) ...
-STRETCH_FLOOR_M = 0.02  # (a few centimetres are keypoint jitter, whatever the bone)
+STRETCH_MAX = 0.5  # a bone farther than this share of its median length (and STRETCH_FLOOR_M) ...
+STRETCH_FLOOR_M = 0.05  # (centimetres are markerless jitter, whatever the bone)
 STRETCH_SHARE = 0.05  # ... in more than this share of the frames is a labelling or tracking error
 SNIFF_BYTES = 1 << 16
 _ZIP_MAGIC, _NPY_MAGIC = b"PK\x03\x04", b"\x93NUMPY"
 _AXES = "xyz"
+_JOINT_COLUMN = re.compile(r"(.+)\.([xyzXYZ])")  # CSV header cells: <joint>.x
 
 
 @dataclass
@@ -145,9 +146,6 @@ def _numeric(values, what, path):
     if values.dtype.kind not in "iufb":
         raise CourtsideError(f"{what} must be numbers, got {values.dtype}", path)
     return values.astype(np.float64)
-
-
-_JOINT_COLUMN = re.compile(r"(.+)\.([xyzXYZ])")
 
 
 def _read_csv(f, path) -> JointPositions:

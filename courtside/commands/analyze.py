@@ -21,7 +21,7 @@ HELP = "Contacts, ball reconstruction, action labels and local phases for mocap 
 
 
 def add_arguments(parser):
-    parser.add_argument("paths", nargs="+", metavar="PATH", help="BVH files or folders of them")
+    parser.add_argument("paths", nargs="+", metavar="PATH", help="BVH or joint-position (npz, CSV, JSON) files, or folders of them")
     parser.add_argument("--plot", metavar="DIR", type=Path, help="write a PNG per clip into DIR")
     parser.add_argument("--sidecar-dir", metavar="DIR", type=Path,
                         help="keep sidecars in DIR instead of next to the mocap (for read-only folders)")

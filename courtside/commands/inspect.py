@@ -12,7 +12,7 @@ HELP = "Parse mocap files and print frames, fps, units, T-pose, bone roles and m
 
 
 def add_arguments(parser):
-    parser.add_argument("paths", nargs="+", metavar="PATH", help="BVH files or folders of them")
+    parser.add_argument("paths", nargs="+", metavar="PATH", help="BVH or joint-position (npz, CSV, JSON) files, or folders of them")
     parser.add_argument("--json", action="store_true", help="print one JSON list, an object per file")
     parser.add_argument("--keep-tpose", action="store_true", help="do not detect and remove a T-pose frame")
 
