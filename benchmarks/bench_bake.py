@@ -37,8 +37,8 @@ if str(REPO) not in sys.path:
 
 import bpy  # noqa: E402
 
-from addon.blender import anim, bake, convert  # noqa: E402
-from addon.blender.curves import clip_channels  # noqa: E402
+from addon.blender.data import anim, convert  # noqa: E402
+from addon.blender.jobs import bake  # noqa: E402
 from addon.core.library import load_clip  # noqa: E402
 from addon.core.skeleton import Skeleton, forward_kinematics, local_from_world  # noqa: E402
 from addon.core.take import Take  # noqa: E402
@@ -91,7 +91,7 @@ def without_joints(skeleton: Skeleton, rotations, translations, dropped) -> tupl
 
 def curve_keys(action) -> dict:
     out = {}
-    for fcurve in clip_channels(action).fcurves:
+    for fcurve in anim.channelbag(action, create=True).fcurves:
         co = np.empty(2 * len(fcurve.keyframe_points), dtype=np.float32)
         fcurve.keyframe_points.foreach_get("co", co)
         out[(fcurve.data_path, fcurve.array_index)] = (co[0::2].astype(np.float64), co[1::2].astype(np.float64))

@@ -33,8 +33,8 @@ sys.path.insert(0, str(REPO / "benchmarks"))
 from cpu_load import conditions, cpu_load, machine_load  # noqa: E402
 
 import addon  # noqa: E402
-from addon.blender import convert  # noqa: E402
-from addon.blender.bake import bake_take  # noqa: E402
+from addon.blender.data import convert  # noqa: E402
+from addon.blender.jobs.bake import bake_take  # noqa: E402
 from addon.core import blas_threads  # noqa: E402
 from addon.core.bundle import load_bundle  # noqa: E402
 from addon.core.control_curves import load_control_preset  # noqa: E402

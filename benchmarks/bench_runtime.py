@@ -210,7 +210,7 @@ class LiveScene:
         import bpy
 
         import addon
-        from addon.blender import network_ui
+        from addon.blender.data import network as network_data
 
         self.bpy = bpy
         if not hasattr(bpy.types.Scene, "courtside"):
@@ -221,12 +221,12 @@ class LiveScene:
         status = bpy.ops.courtside.import_clips(files=[{"name": clip.name}], directory=f"{self.folder}/")
         assert status == {'FINISHED'}, status
         self.armature = next(o for o in bpy.data.objects if o.type == 'ARMATURE')
-        self.bundle = network_ui.load_network(network_ui.default_network_path())
+        self.bundle = network_data.load_network(network_data.default_network_path())
 
     def ticks(self, threads: int, steps: int) -> dict:
         """ms per tick on `threads` BLAS threads (the session's own `blas_threads.runtime()` hook),
         ticks paced at 30 Hz (a tick, then sleep to the next frame), as in Blender."""
-        from addon.blender.live_session import STEP_S, LiveSession
+        from addon.blender.jobs.live import STEP_S, LiveSession
 
         saved = blas_threads.RUNTIME_THREADS
         blas_threads.RUNTIME_THREADS = threads

@@ -88,14 +88,8 @@ def record_live() -> dict:
     """One LiveSession recording in the bpy module (imported here so that core runs without it)."""
     import bpy
     import addon
-    try:
-        from addon.blender.jobs.live import LiveSession
-    except ImportError:
-        from addon.blender.live_session import LiveSession
-    try:
-        from addon.blender.jobs import live as live_session
-    except ImportError:
-        from addon.blender import live_session
+    from addon.blender.jobs import live as live_session
+    from addon.blender.jobs.live import LiveSession
     if not hasattr(bpy.types.Scene, "courtside"):
         addon.register()
     bpy.ops.wm.read_factory_settings(use_empty=True)

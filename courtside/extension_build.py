@@ -3,7 +3,7 @@
 Stages, in order:
 1. `fetch_wheels`: pip-download the bundled wheels (hidapi, OpenEXR) per Blender platform into a cache.
 2. `stage_extension`: copy `addon/` as the package root, `training/` and `presets/` into it (the
-   add-on runs the trainer from its own folder: `addon/blender/launcher.py`), add the wheels and a
+   add-on runs the trainer from its own folder: `addon/blender/jobs/launcher.py`), add the wheels and a
    manifest that lists them.
 3. `validate_extension`: Blender's `blender_ext.py validate` on the staged folder.
 4. `build_extension`: Blender's `blender_ext.py build`, one zip per platform when split.

@@ -15,7 +15,7 @@ import bpy
 import pytest
 
 import addon
-from addon.blender import network_ui
+from addon.blender.data import network as network_data
 
 CLIP = "06_02.bvh"
 
@@ -42,7 +42,7 @@ def library(tmp_path_factory, cmu) -> Path:
 
 @pytest.fixture(scope="module")
 def bundle():
-    return network_ui.load_network(network_ui.default_network_path())
+    return network_data.load_network(network_data.default_network_path())
 
 
 @pytest.fixture()

@@ -22,7 +22,9 @@ if str(REPO_ROOT) not in sys.path:
 import bpy  # noqa: E402
 
 import addon  # noqa: E402
-from addon.blender import analysis_ops, ball_object, curves, labels_ui, prefs  # noqa: E402
+from addon.blender.data import anim, ball as ball_object, library as clip_library, prefs  # noqa: E402
+from addon.blender.ops import analysis_ops  # noqa: E402
+from addon.blender.ui import analysis_panels  # noqa: E402
 from addon.core.analysis import analyze_clip  # noqa: E402
 from addon.core.ballsolve import solve_ball  # noqa: E402
 from addon.core.contacts import CONTACT_BONES, ContactSettings, body_points, intervals  # noqa: E402
@@ -58,7 +60,7 @@ def core_analysis(path: Path):
 
 
 def fcurves_of(action):
-    return curves.clip_channels(action).fcurves
+    return anim.channelbag(action, create=True).fcurves
 
 
 def curve_values(fcurve) -> np.ndarray:
@@ -68,13 +70,13 @@ def curve_values(fcurve) -> np.ndarray:
 
 
 def location_curves(obj):
-    bag = curves.clip_channels(obj.animation_data.action)
+    bag = anim.channelbag(obj.animation_data.action, create=True)
     return [bag.fcurves.find("location", index=i) for i in range(3)]
 
 
 def hand_contacts_in_blender(entry, frames) -> np.ndarray:
-    found = curves.property_curves(entry.action)
-    return np.array([[found[curves.contact_property(b)].evaluate(f) for b in ("left_hand", "right_hand")]
+    found = anim.property_curves(entry.action)
+    return np.array([[found[anim.contact_property(b)].evaluate(f) for b in ("left_hand", "right_hand")]
                      for f in frames])
 
 
@@ -87,11 +89,11 @@ def sidecar_of(path: Path) -> dict:
 
 
 def courtside_markers(scene) -> set:
-    return {(m.name, m.frame) for m in scene.timeline_markers if m.name.startswith(labels_ui.MARKER_PREFIX)}
+    return {(m.name, m.frame) for m in scene.timeline_markers if m.name.startswith(clip_library.MARKER_PREFIX)}
 
 
 def expected_markers(segments) -> set:
-    return {(labels_ui.MARKER_PREFIX + s.label, s.start + 1) for s in segments}
+    return {(clip_library.MARKER_PREFIX + s.label, s.start + 1) for s in segments}
 
 
 # -- Analysing a clip ----------------------------------------------------------------------------------------
@@ -117,21 +119,21 @@ def test_analysis_bakes_ball_contacts_phases_labels_and_sidecar(clips, empty_sce
     # Contacts and phases: custom-property curves in the clip's own Action, equal to core.
     rig = entry.armature
     assert rig.animation_data.action == entry.action
-    found = curves.property_curves(entry.action)
+    found = anim.property_curves(entry.action)
     assert len(found) == 3 * len(CONTACT_BONES)
     sample = np.linspace(0, clip.frames - 1, 37).astype(int)
     for k, bone in enumerate(CONTACT_BONES):
-        contact = found[curves.contact_property(bone)]
+        contact = found[anim.contact_property(bone)]
         assert {p.interpolation for p in contact.keyframe_points} == {'CONSTANT'}
         assert np.array_equal(curve_values(contact)[:, 1], analysis.contacts[:, k])
-        sin_curve, cos_curve = (found[p] for p in curves.phase_properties(bone))
+        sin_curve, cos_curve = (found[p] for p in anim.phase_properties(bone))
         for f in sample:
             assert abs(sin_curve.evaluate(f + 1) - analysis.phases.vectors[f, k, 0]) < VALUE_TOLERANCE
             assert abs(cos_curve.evaluate(f + 1) - analysis.phases.vectors[f, k, 1]) < VALUE_TOLERANCE
-        ui = rig.id_properties_ui(curves.contact_property(bone)).as_dict()
+        ui = rig.id_properties_ui(anim.contact_property(bone)).as_dict()
         assert (ui["min"], ui["max"]) == (0.0, 1.0)
     empty_scene.frame_set(301)  # the properties themselves follow the curves (drivers read them)
-    prop = curves.phase_properties("right_hand")[0]
+    prop = anim.phase_properties("right_hand")[0]
     assert abs(rig[prop] - analysis.phases.vectors[300, 3, 0]) < VALUE_TOLERANCE
 
     # Segments on the entry, markers on the timeline, the sidecar next to the copied BVH.
@@ -146,7 +148,7 @@ def test_analysis_bakes_ball_contacts_phases_labels_and_sidecar(clips, empty_sce
     # Re-analysis reuses the ball object and replaces the curves.
     assert bpy.ops.courtside.analyze_clip() == {'FINISHED'}
     assert [o.name for o in bpy.data.objects if o.name.endswith("Ball")] == ["06_02 Ball"]
-    assert len(curves.property_curves(entry.action)) == 15
+    assert len(anim.property_curves(entry.action)) == 15
     assert len(location_curves(ball)[0].keyframe_points) == clip.frames
 
 
@@ -281,8 +283,8 @@ def test_label_edits_are_kept_saved_reanalysed_and_reimported(clips, empty_scene
     assert courtside_markers(bpy.context.scene) == expected_markers(expected)
     contacts = json.loads(entry.contacts_json)
     assert contacts == sidecar_of(clips / "06_14.bvh")["contacts"]["intervals"]
-    found = curves.property_curves(entry.action)
-    assert sorted(found) == sorted(curves.contact_property(b) for b in CONTACT_BONES)
+    found = anim.property_curves(entry.action)
+    assert sorted(found) == sorted(anim.contact_property(b) for b in CONTACT_BONES)
 
 
 def test_label_set_uses_the_current_frame_or_explicit_frames(clips, empty_scene):
@@ -336,8 +338,8 @@ def test_all_clips_and_library_statistics(clips, capfd):
     for name in ("06_02.bvh", "06_14.bvh", "06_01.bvh"):
         clip, analysis = core_analysis(clips / name)
         per_clip.append((values_from_segments(analysis.segments, clip.frames), clip.fps))
-    assert labels_ui.library_statistics(bpy.context.scene) == label_statistics(per_clip)
-    text = labels_ui.library_statistics_text()
+    assert clip_library.library_statistics(bpy.context.scene) == label_statistics(per_clip)
+    text = clip_library.library_statistics_text()
     assert text == format_statistics(label_statistics(per_clip)) + "\n(3 of 3 clips labelled)"
     assert f"{(721 + 479 + 494) / 120 / 60:.2f}min" in text.splitlines()[1]
 
@@ -402,8 +404,8 @@ def test_panels_draw_for_an_analysed_clip(clips):
     import_clip(clips, "06_02.bvh")
     bpy.ops.courtside.analyze_clip()
     log = []
-    for panel in (labels_ui.COURTSIDE_PT_analysis, labels_ui.COURTSIDE_PT_labels,
-                  labels_ui.COURTSIDE_PT_library_statistics):
+    for panel in (analysis_panels.COURTSIDE_PT_analysis, analysis_panels.COURTSIDE_PT_labels,
+                  analysis_panels.COURTSIDE_PT_library_statistics):
         assert panel.poll(bpy.context)
         panel.draw(type("Drawn", (), {"layout": LayoutRecorder(log)})(), bpy.context)
     assert {"courtside.analyze_clip", "courtside.label_set", "courtside.label_clear", "courtside.label_split",

@@ -18,8 +18,10 @@ if str(REPO_ROOT) not in sys.path:
 
 import bpy  # noqa: E402
 
-from addon.blender import bake, bake_ops, control_rig, convert, live_ops  # noqa: E402
-from addon.blender.live_session import LiveSession  # noqa: E402
+from addon.blender.data import anim, control_rig, convert, takes as take_data  # noqa: E402
+from addon.blender.jobs import bake  # noqa: E402
+from addon.blender.jobs.live import LiveSession  # noqa: E402
+from addon.blender.ops import bake_ops, export_ops, live_ops  # noqa: E402
 from addon.core.control_curves import load_control_preset  # noqa: E402
 from addon.core.errors import CourtsideError  # noqa: E402
 from addon.core.library import load_clip  # noqa: E402
@@ -55,7 +57,7 @@ def world_heads(obj, names, frame: float) -> np.ndarray:
 
 
 def fcurves(action) -> dict:
-    return {(f.data_path, f.array_index): f for f in bake.channelbag(action).fcurves}
+    return {(f.data_path, f.array_index): f for f in anim.channelbag(action).fcurves}
 
 
 def keys_of(fcurve) -> tuple[np.ndarray, np.ndarray]:
@@ -86,17 +88,17 @@ def test_synthesis_bakes_to_an_action_and_strip_that_play_the_take(armature, syn
     take = synthesized
     result = bake.bake_take(scene, armature, take, frame_start=10)
     action, strip = result.action, result.strip
-    assert action.name == f"{armature.name} {take.name}" == bake.action_name(armature, take.name)
+    assert action.name == f"{armature.name} {take.name}" == take_data.action_name(armature, take.name)
     assert strip.name == take.name and strip.action == action
-    track = armature.animation_data.nla_tracks[bake.TRACK]
+    track = armature.animation_data.nla_tracks[take_data.TRACK]
     assert list(track.strips) == [strip]
     assert (strip.frame_start, strip.frame_end) == (10, 10 + take.frames - 1)
     # The NLA plays the bake: no active Action over it; the clip's Action is still kept by the library.
     assert armature.animation_data.action is None
     assert library_action.users >= 1
-    assert action[bake.TAKE_KEY] == take.name and action[bake.FPS_KEY] == pytest.approx(take.fps)
+    assert action[take_data.TAKE_KEY] == take.name and action[take_data.FPS_KEY] == pytest.approx(take.fps)
     assert action.use_frame_range and tuple(action.frame_range) == (10, 10 + take.frames - 1)
-    assert json.loads(action[bake.JOINTS_KEY]) == list(take.skeleton.names)
+    assert json.loads(action[take_data.JOINTS_KEY]) == list(take.skeleton.names)
 
     # The pose: world joint positions at several frames are the take's.
     _, positions = take.world()
@@ -138,10 +140,10 @@ def test_synthesis_bakes_to_an_action_and_strip_that_play_the_take(armature, syn
         assert armature[f"courtside_{name}"] == pytest.approx(float(signals[name][take.frames // 2]), abs=1e-6)
 
     # The ball: its own object, Action and strip; it moves like the take's ball.
-    ball = bake.ball_of(armature)
+    ball = take_data.ball_of(armature)
     assert ball is result.ball_object and ball.name == f"{armature.name} Ball"
     assert ball.animation_data.action is None
-    ball_strip = ball.animation_data.nla_tracks[bake.TRACK].strips[take.name]
+    ball_strip = ball.animation_data.nla_tracks[take_data.TRACK].strips[take.name]
     assert ball_strip.action == result.ball_action and ball_strip.frame_start == 10
     for f in (0, take.frames // 2, take.frames - 1):
         scene.frame_set(10 + f)
@@ -158,11 +160,11 @@ def test_rebaking_replaces_never_duplicates(armature, synthesized):
     assert again.replaced and again.action.as_pointer() == pointer and again.frame_start == 1
     assert len(bpy.data.actions) == count and len(bpy.data.objects) == objects
     moved = bake.bake_take(scene, armature, synthesized, frame_start=200, reduce_error=1e-3)
-    track = armature.animation_data.nla_tracks[bake.TRACK]
+    track = armature.animation_data.nla_tracks[take_data.TRACK]
     assert moved.action.as_pointer() == pointer and len(track.strips) == 1
     assert track.strips[0].frame_start == 200 and len(bpy.data.actions) == count
     assert not any(a.name.endswith(".001") for a in bpy.data.actions)
-    assert len(bake.ball_of(armature).animation_data.nla_tracks[bake.TRACK].strips) == 1
+    assert len(take_data.ball_of(armature).animation_data.nla_tracks[take_data.TRACK].strips) == 1
 
     # Another take goes after the last strip; frames another strip holds are refused, nothing changed.
     short = synthesized.with_frames(slice(0, 30))
@@ -173,9 +175,9 @@ def test_rebaking_replaces_never_duplicates(armature, synthesized):
     with pytest.raises(CourtsideError, match="taken by the strip"):
         bake.bake_take(scene, armature, short, frame_start=210)
     assert snapshot() == before
-    assert [t.name for t in bake.baked_takes(scene, armature)] == [synthesized.name, "short"]
+    assert [t.name for t in take_data.baked_takes(scene, armature)] == [synthesized.name, "short"]
     assert bake.remove_bake(armature, "short") and len(track.strips) == 1
-    assert bpy.data.actions.get(bake.action_name(armature, "short")) is None
+    assert bpy.data.actions.get(take_data.action_name(armature, "short")) is None
 
 
 def test_a_different_skeleton_is_a_clear_error_and_changes_nothing(armature, clip_take):
@@ -233,7 +235,7 @@ def test_take_from_armature_reads_the_bake_back(armature, synthesized):
         scene.frame_set(5 + f)
         assert result.ball_object.hide_viewport == hidden and result.ball_object.hide_render == hidden
 
-    back = bake.take_from_armature(scene, armature, result.strip)
+    back = take_data.take_from_armature(scene, armature, result.strip)
     assert back.name == take.name and back.frames == take.frames and back.fps == take.fps
     assert back.skeleton.names == take.skeleton.names
     np.testing.assert_array_equal(back.skeleton.parents, take.skeleton.parents)
@@ -247,11 +249,12 @@ def test_take_from_armature_reads_the_bake_back(armature, synthesized):
     known = ~np.isnan(ball).any(axis=1)
     np.testing.assert_allclose(back.ball[known], ball[known], atol=1e-6)
     # From the Action alone, and as the active Action (no strip): the same.
-    assert np.abs(bake.take_from_armature(scene, armature, result.action).world()[1] - take.world()[1]).max() < 1e-5
+    from_action = take_data.take_from_armature(scene, armature, result.action)
+    assert np.abs(from_action.world()[1] - take.world()[1]).max() < 1e-5
     # A reduced bake reads back within its error, and a rate-converted bake at its own key frames.
     timed = bake.bake_take(scene, armature, take, frame_step=4.0, reduce_error=1e-4)
     assert timed.frame_end == timed.frame_start + 4.0 * (take.frames - 1)
-    back = bake.take_from_armature(scene, armature, timed.strip)
+    back = take_data.take_from_armature(scene, armature, timed.strip)
     assert back.frames == take.frames and np.abs(back.world()[1] - take.world()[1]).max() < 2e-3
 
 
@@ -259,10 +262,10 @@ def test_an_imported_clips_action_reads_back_as_a_take(armature, clip_take):
     """Export of any imported clip: its Action (not baked by Courtside) read back from the armature."""
     scene = bpy.context.scene
     entry = scene.courtside.clips[0]
-    back = bake.take_from_armature(scene, armature, entry.action)
+    back = take_data.take_from_armature(scene, armature, entry.action)
     assert back.frames == clip_take.frames and back.skeleton.names == clip_take.skeleton.names
     assert np.abs(back.world()[1] - clip_take.world()[1]).max() < POSITION_M
-    takes = bake.baked_takes(scene, armature)  # nothing baked: the active Action
+    takes = take_data.baked_takes(scene, armature)  # nothing baked: the active Action
     assert [t.name for t in takes] == [entry.action.name]
 
 
@@ -273,8 +276,8 @@ def test_bake_clip_operator_bakes_the_analysed_clip(armature, clip_take):
     assert bpy.ops.courtside.analyze_clip() == {'FINISHED'}
     entry = scene.courtside.clips[0]
     assert bpy.ops.courtside.bake_clip() == {'FINISHED'}
-    action = bpy.data.actions[bake.action_name(armature, entry.name)]
-    strip = armature.animation_data.nla_tracks[bake.TRACK].strips[entry.name]
+    action = bpy.data.actions[take_data.action_name(armature, entry.name)]
+    strip = armature.animation_data.nla_tracks[take_data.TRACK].strips[entry.name]
     assert strip.action == action and strip.frame_start == 1
     names = clip_take.skeleton.names
     _, positions = clip_take.world()
@@ -284,8 +287,8 @@ def test_bake_clip_operator_bakes_the_analysed_clip(armature, clip_take):
     for prop in ("contact_left_foot", "phase_right_hand_cos", "label_dribble"):
         assert (f'["courtside_{prop}"]', 0) in curves
     # The analysis' contacts, the clip's segments as labels, its ball (hidden where unsolved).
-    take = bake.take_from_armature(scene, armature, strip)
-    source = bake_ops.take_from_entry(bpy.context, entry)
+    take = take_data.take_from_armature(scene, armature, strip)
+    source = take_data.take_from_entry(bpy.context.scene, entry)
     np.testing.assert_allclose(take.contacts, source.contacts, atol=1e-6)
     np.testing.assert_allclose(take.labels, source.labels, atol=1e-6)
     assert take.ball is not None
@@ -293,7 +296,7 @@ def test_bake_clip_operator_bakes_the_analysed_clip(armature, clip_take):
     # Again: replaced in place.
     count = len(bpy.data.actions)
     assert bpy.ops.courtside.bake_clip() == {'FINISHED'}
-    assert len(bpy.data.actions) == count and len(armature.animation_data.nla_tracks[bake.TRACK].strips) == 1
+    assert len(bpy.data.actions) == count and len(armature.animation_data.nla_tracks[take_data.TRACK].strips) == 1
 
 
 def test_bake_synthesis_operator_from_a_control_rig(armature):
@@ -308,12 +311,12 @@ def test_bake_synthesis_operator_from_a_control_rig(armature):
     settings.use_reduce, settings.reduce_error = True, 1e-3
     assert bpy.ops.courtside.bake_synthesis.poll()
     assert bpy.ops.courtside.bake_synthesis() == {'FINISHED'}
-    strip = armature.animation_data.nla_tracks[bake.TRACK].strips["dribble_forward"]
+    strip = armature.animation_data.nla_tracks[take_data.TRACK].strips["dribble_forward"]
     step = control_rig.scene_fps(scene) / 30.0  # real time at the scene's 120 fps: a key every 4 frames
     assert strip.frame_start == scene.frame_start
     assert strip.frame_end == pytest.approx(scene.frame_start + 59 * step)
     assert scene.frame_end >= strip.frame_end
-    take = bake.take_from_armature(scene, armature, strip)
+    take = take_data.take_from_armature(scene, armature, strip)
     assert take.frames == 60 and take.fps == 30.0 and take.contacts is not None
     hips = take.world()[1][:, take.skeleton.index("Hips")]
     assert hips[-1, 0] - hips[0, 0] > 0.2  # dribbling forward (+x), from a standstill
@@ -340,17 +343,17 @@ def test_bake_recording_operator(armature, bundle):
         assert bpy.ops.courtside.bake_recording() == {'FINISHED'}  # a second take, after the first
     finally:
         live_ops._state.update(last=None)
-    strips = bake.baked_strips(armature)
+    strips = take_data.baked_strips(armature)
     assert [s.name for s in strips] == ["live 1", "live 2"]
     assert strips[0].frame_start == 7 and strips[1].frame_start > strips[0].frame_end
-    take = bake.take_from_armature(scene, armature, strips[0])
-    assert take.frames == 20 and take.ball is not None and bake.ball_of(armature) is not None
+    take = take_data.take_from_armature(scene, armature, strips[0])
+    assert take.frames == 20 and take.ball is not None and take_data.ball_of(armature) is not None
 
 
 def test_operators_are_undoable_and_poll(armature):
     """Undo itself needs a window (ed.undo's poll fails in background Blender), so the flags are checked."""
     for op in (bake_ops.COURTSIDE_OT_bake_synthesis, bake_ops.COURTSIDE_OT_bake_recording,
-               bake_ops.COURTSIDE_OT_bake_clip, bake_ops.COURTSIDE_OT_export_usd, bake_ops.COURTSIDE_OT_export_exr):
+               bake_ops.COURTSIDE_OT_bake_clip, export_ops.COURTSIDE_OT_export_usd, export_ops.COURTSIDE_OT_export_exr):
         assert {'REGISTER', 'UNDO'} <= set(op.bl_options), op.bl_idname
     assert not bpy.ops.courtside.bake_synthesis.poll()  # no Control Rig
     live_ops._state.update(last=None, session=None)
@@ -369,7 +372,7 @@ import pxr
 import addon
 addon.register()
 from pathlib import Path
-from addon.blender import bake
+from addon.blender.jobs import bake
 from addon.core.library import load_clip
 from addon.core.take import Take
 from addon.exporters.exr_texture import read_bone_texture

@@ -24,8 +24,9 @@ if str(REPO_ROOT) not in sys.path:
 import bpy  # noqa: E402
 
 import addon  # noqa: E402
-from addon.blender import anim, convert, ops_import, prefs  # noqa: E402
-from addon.blender.import_job import ImportJob  # noqa: E402
+from addon.blender.data import anim, convert, prefs  # noqa: E402
+from addon.blender.jobs.import_job import ImportJob  # noqa: E402
+from addon.blender.ops import import_ops  # noqa: E402
 from addon.core.library import load_clip  # noqa: E402
 from addon.core.fbx_check import MAGIC, check_fbx  # noqa: E402
 from courtside.commands import import_library  # noqa: E402
@@ -243,7 +244,7 @@ def test_bad_file_is_reported_and_leaves_no_new_data(tmp_path, make_bad):
     with pytest.raises(RuntimeError) as error:  # bpy.ops raises the operator's ERROR report
         import_clips(bad.name, directory=tmp_path)
     assert bad.name in str(error.value)
-    assert ops_import.last_job.error is not None and bad.name in str(ops_import.last_job.error)
+    assert import_ops.last_job.error is not None and bad.name in str(import_ops.last_job.error)
     assert data_state() == before
     assert not list(tmp_path.glob("*.courtside.json"))
 
@@ -267,7 +268,7 @@ def test_batch_with_a_bad_file_imports_nothing_unless_told_to_skip(tmp_path):
     assert [c.name for c in bpy.context.scene.courtside.clips] == ["06_02", "06_03"]
     assert sorted(a.name for a in bpy.data.actions) == ["06_02", "06_03"]
     assert len(bpy.data.armatures) == 1
-    assert any("truncated.bvh" in w for w in ops_import.last_job.warnings)
+    assert any("truncated.bvh" in w for w in import_ops.last_job.warnings)
     assert [p.name for p in tmp_path.glob("*.courtside.json")] == ["06_03.courtside.json"]
 
 

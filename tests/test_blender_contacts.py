@@ -20,7 +20,9 @@ if str(REPO_ROOT) not in sys.path:
 
 import bpy  # noqa: E402
 
-from addon.blender import analysis_ops, contacts_ui, curves  # noqa: E402
+from addon.blender.data import anim, library as clip_library  # noqa: E402
+from addon.blender.ops import analysis_ops  # noqa: E402
+from addon.blender.ui import analysis_panels  # noqa: E402
 from addon.core.analysis import analyze_clip  # noqa: E402
 from addon.core.contacts import CONTACT_BONES, ContactSettings, intervals  # noqa: E402
 from addon.core.library import load_clip  # noqa: E402
@@ -50,10 +52,10 @@ def sidecar_file(folder: Path) -> Path:
 
 def contact_curves(entry) -> np.ndarray:
     """(F, 5) the keyed values of the clip's courtside_contact_<bone> curves, at Blender frames 1..F."""
-    found = curves.property_curves(entry.action)
+    found = anim.property_curves(entry.action)
     out = []
     for bone in CONTACT_BONES:
-        fcurve = found[curves.contact_property(bone)]
+        fcurve = found[anim.contact_property(bone)]
         co = np.empty(2 * len(fcurve.keyframe_points), dtype=np.float32)
         fcurve.keyframe_points.foreach_get("co", co)
         co = co.reshape(-1, 2)
@@ -201,18 +203,18 @@ def test_bad_override_is_a_clear_error_and_changes_nothing(clips):
 
 def test_override_edits_join_trim_and_keep_the_later_one():
     frames = 100
-    one = contacts_ui.set_override([], frames, "ball", 10, 20, True)
-    two = contacts_ui.set_override(one, frames, "ball", 21, 30, True)  # touching, same value: joined
+    one = clip_library.set_override([], frames, "ball", 10, 20, True)
+    two = clip_library.set_override(one, frames, "ball", 21, 30, True)  # touching, same value: joined
     assert two == [{"bone": "ball", "start": 10, "end": 30, "value": 1}]
-    off = contacts_ui.set_override(two, frames, "ball", 15, 16, False)  # splits the on run
+    off = clip_library.set_override(two, frames, "ball", 15, 16, False)  # splits the on run
     assert [(o["start"], o["end"], o["value"]) for o in off] == [(10, 14, 1), (15, 16, 0), (17, 30, 1)]
-    assert contacts_ui.clear_overrides(off, frames, "left_foot", 0, 99) == off
-    assert contacts_ui.clear_overrides(off, frames, None, 12, 28) == [
+    assert clip_library.clear_overrides(off, frames, "left_foot", 0, 99) == off
+    assert clip_library.clear_overrides(off, frames, None, 12, 28) == [
         {"bone": "ball", "start": 10, "end": 11, "value": 1}, {"bone": "ball", "start": 29, "end": 30, "value": 1}]
     # Overlapping records (a hand-edited sidecar) keep their meaning: the later one wins, as in core.
     raw = [{"bone": "left_hand", "start": 0, "end": 50, "value": 1}, {"bone": "left_hand", "start": 40, "end": 60,
                                                                         "value": 0}]
-    assert contacts_ui.overrides_from_masks(contacts_ui.override_masks(raw, frames)) == [
+    assert clip_library.overrides_from_masks(clip_library.override_masks(raw, frames)) == [
         {"bone": "left_hand", "start": 0, "end": 39, "value": 1}, {"bone": "left_hand", "start": 40, "end": 60,
                                                                     "value": 0}]
 
@@ -235,10 +237,10 @@ def test_contact_panels_draw_and_are_sub_panels_of_analysis(clips):
     entry = import_clip(clips)
     entry.contact_overrides.add().bone = "ball"
     log = []
-    for panel in (contacts_ui.COURTSIDE_PT_contacts, contacts_ui.COURTSIDE_PT_contact_thresholds):
+    for panel in (analysis_panels.COURTSIDE_PT_contacts, analysis_panels.COURTSIDE_PT_contact_thresholds):
         assert panel.bl_parent_id == "COURTSIDE_PT_analysis" and panel.poll(bpy.context)
         panel.draw(type("Drawn", (), {"layout": LayoutRecorder(log)})(), bpy.context)
-    assert contacts_ui.COURTSIDE_PT_contact_thresholds.bl_options == {'DEFAULT_CLOSED'}
+    assert analysis_panels.COURTSIDE_PT_contact_thresholds.bl_options == {'DEFAULT_CLOSED'}
     assert set(log) == {"courtside.contact_override", "courtside.contact_override_clear",
                         "courtside.contact_settings_reset"}
     assert all(hasattr(bpy.ops.courtside, idname.split(".")[1]) for idname in log)

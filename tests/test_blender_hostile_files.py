@@ -10,7 +10,7 @@ import pytest
 
 bpy = pytest.importorskip("bpy")
 
-from addon.blender import ops_import  # noqa: E402
+from addon.blender.ops import import_ops  # noqa: E402
 from addon.core.errors import CourtsideError  # noqa: E402
 from addon.core.library import load_clip  # noqa: E402
 
@@ -37,7 +37,7 @@ def test_operator_gives_the_core_error(tmp_path, cmu, kind):
     expected = _core_error(path)
     with pytest.raises(RuntimeError, match=re.escape(expected)):
         _import(path)
-    assert ops_import.last_job.error is not None and str(ops_import.last_job.error) == expected
+    assert import_ops.last_job.error is not None and str(import_ops.last_job.error) == expected
     assert not bpy.data.objects and not bpy.data.actions and not bpy.context.scene.courtside.clips
 
 

@@ -16,9 +16,11 @@ if str(REPO_ROOT) not in sys.path:
 
 import bpy  # noqa: E402
 
-from addon.blender import bake, control_rig, live_ops, live_session, live_ui  # noqa: E402
-from addon.blender.curves import clip_channels  # noqa: E402
-from addon.blender.live_session import Character, LiveSession  # noqa: E402
+from addon.blender.data import anim, control_rig  # noqa: E402
+from addon.blender.jobs import bake, live as live_session  # noqa: E402
+from addon.blender.jobs.live import Character, LiveSession  # noqa: E402
+from addon.blender.ops import live_ops  # noqa: E402
+from addon.blender.ui import live_props  # noqa: E402
 from addon.core.errors import CourtsideError  # noqa: E402
 from addon.core.frame_clock import FrameClock  # noqa: E402
 
@@ -76,7 +78,7 @@ def test_keyboard_w_walks_forward_records_and_stop_restores(armature, bundle):
     take = bake.take_from_recording(session, 0, "live test")
     assert take.frames == 60 and take.contacts.shape == (60, 5) and take.phases.shape == (60, 5, 2)
     result = bake.bake_take(scene, armature, take, frame_start=5)
-    fcurves = list(clip_channels(result.action).fcurves)
+    fcurves = list(anim.channelbag(result.action, create=True).fcurves)
     hips = [f for f in fcurves if f.data_path == 'pose.bones["Hips"].location']
     assert len(hips) == 3
     for fcurve in hips:
@@ -266,5 +268,5 @@ def test_save_style_preset_is_listed(tmp_path, armature):
                                                folder=str(tmp_path)) == {'FINISHED'}
     data = json.loads((tmp_path / "mine.json").read_text())
     assert data["seed"] == 11 and data["amplitude"] == pytest.approx(0.3)
-    names = [item[0] for item in live_ui.style_items(None, bpy.context)]
+    names = [item[0] for item in live_props.style_items(None, bpy.context)]
     assert names[0] == "steady" and "lively" in names

@@ -32,7 +32,7 @@ import numpy as np
 import addon
 addon.register()
 from pathlib import Path
-from addon.blender import bake, control_rig
+from addon.blender.data import control_rig, takes as take_data
 from addon.core.control_curves import load_control_preset
 from addon.exporters.usd_skel import read_usd_world_positions
 from pxr import Usd
@@ -51,10 +51,10 @@ arm.courtside_live.rig = rig
 bpy.context.view_layer.objects.active = arm
 scene.courtside_bake.seconds = 2.0
 out["bake_synthesis"] = sorted(bpy.ops.courtside.bake_synthesis())
-out["takes"] = {{t.name: [t.fps, t.frames] for t in bake.baked_takes(scene, arm)}}
-strips = {{str(s.action.get(bake.TAKE_KEY)): (s.frame_start, s.frame_end) for s in bake.baked_strips(arm)}}
+out["takes"] = {{t.name: [t.fps, t.frames] for t in take_data.baked_takes(scene, arm)}}
+strips = {{str(s.action.get(take_data.TAKE_KEY)): (s.frame_start, s.frame_end) for s in take_data.baked_strips(arm)}}
 out["strips"] = strips
-names = json.loads(bake.baked_strips(arm)[0].action[bake.JOINTS_KEY])
+names = json.loads(take_data.baked_strips(arm)[0].action[take_data.JOINTS_KEY])
 
 def blender_world(frame):
     scene.frame_set(int(frame))

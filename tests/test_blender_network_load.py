@@ -17,7 +17,7 @@ if str(REPO_ROOT) not in sys.path:
 
 import bpy  # noqa: E402
 
-from addon.blender import network_ui  # noqa: E402
+from addon.blender.data import network as network_data  # noqa: E402
 from addon.core.bundle import METADATA_KEY, Bundle, array_json, json_array, load_bundle  # noqa: E402
 from addon.core.errors import CourtsideError  # noqa: E402
 
@@ -85,7 +85,7 @@ BAD = [
 def loaded(tmp_path):
     good = tmp_path / "good.npz"
     shutil.copy2(DEFAULT, good)
-    network_ui.clear_cache()
+    network_data.clear_cache()
     assert bpy.ops.courtside.load_network(filepath=str(good)) == {'FINISHED'}
     before = shown(bpy.context.scene)
     assert before["filepath"] == str(good) and before["experts"] == 8 and before["dataset_rows"] > 0
@@ -128,5 +128,5 @@ def test_a_field_that_cannot_be_set_sets_none(loaded, tmp_path):
     meta["dataset"]["rows"] = 2 ** 40  # beyond an IntProperty (the bundle check refuses it on load)
     other = Bundle(tmp_path / "other.npz", bundle.weights, meta, bundle.layout, bundle.stored_dtype)
     with pytest.raises(CourtsideError, match="other.npz: the network cannot be shown"):
-        network_ui.store_network(bpy.context.scene.courtside.network, other)
+        network_data.store_network(bpy.context.scene.courtside.network, other)
     assert shown(bpy.context.scene) == loaded

@@ -24,8 +24,11 @@ if str(REPO_ROOT) not in sys.path:
 
 import bpy  # noqa: E402
 
-from addon.blender import launcher, live_ui, network_ui, prefs, train_ops  # noqa: E402
-from addon.blender.training_session import (CANCELLED, FAILED, FINISHED, TrainingSession,  # noqa: E402
+from addon.blender.data import network as network_data, prefs  # noqa: E402
+from addon.blender.jobs import launcher  # noqa: E402
+from addon.blender.ops import train_ops  # noqa: E402
+from addon.blender.ui import live_panel, network_panels  # noqa: E402
+from addon.blender.jobs.training import (CANCELLED, FAILED, FINISHED, TrainingSession,  # noqa: E402
                                             checkpoint_info, error_line)
 from addon.core.bundle import METADATA_KEY, array_json, load_bundle, save_bundle  # noqa: E402
 from courtside import extension_build  # noqa: E402
@@ -43,7 +46,7 @@ HANG_S = 600
 @pytest.fixture(autouse=True)
 def empty_scene():
     bpy.ops.wm.read_factory_settings(use_empty=True)
-    network_ui.clear_cache()
+    network_data.clear_cache()
     yield bpy.context.scene
 
 
@@ -74,7 +77,7 @@ def tiny_settings(scene, **overrides) -> None:
 def staged(tmp_path_factory) -> Path:
     """The extension folder as installed: the add-on package with training/ and presets/ inside."""
     stage = extension_build.stage_extension(stage_dir=tmp_path_factory.mktemp("extension") / "courtside")
-    assert (stage / "training" / "__main__.py").is_file() and (stage / "blender" / "launcher.py").is_file()
+    assert (stage / "training" / "__main__.py").is_file() and (stage / "blender" / "jobs" / "launcher.py").is_file()
     assert not list(stage.rglob("__pycache__"))
     return stage
 
@@ -84,7 +87,7 @@ def staged_run(staged, library, tmp_path_factory):
     """A tiny run from the staged extension layout (the installed path), finished."""
     run = tmp_path_factory.mktemp("staged_run") / "run"
     session = TrainingSession(clip_files(library), run, addon_dir=staged, **TINY).start()
-    assert session.command()[2] == str(staged / "blender" / "launcher.py")
+    assert session.command()[2] == str(staged / "blender" / "jobs" / "launcher.py")
     progress = session.wait(timeout=HANG_S)
     assert progress.state == FINISHED, (progress, list(session.stderr_tail))
     return session
@@ -121,7 +124,7 @@ def test_train_operator_reports_progress_and_loads_the_bundle(library, tmp_path)
     assert (network.experts, network.hidden, network.clips) == (2, "32 x 32", "06_02, 06_06")
     assert network.inputs > 0 and network.outputs > 0 and len(network.dataset_hash) == 40
     assert network.size_mb == pytest.approx((run / "model.npz").stat().st_size / 2 ** 20)
-    assert network_ui.is_in_memory(scene) and network_ui.active_bundle(scene).experts == 2
+    assert network_data.is_in_memory(scene) and network_data.active_bundle(scene).experts == 2
     assert checkpoint_info(run) == {"epochs_done": 2, "epochs": 2}
     # A second run over the same folder needs Resume or Start Over.
     with pytest.raises(RuntimeError, match="already holds a checkpoint: resume it or start over"):
@@ -280,7 +283,7 @@ def test_error_lines_and_run_folders():
         == "argument --epochs: invalid int value: 'x'"
     assert error_line(["Traceback (most recent call last):", "ValueError: no"]) is None
     # From the source tree the add-on is no extension: runs go to the temp folder.
-    assert train_ops.runs_root(create=False).name == "courtside-runs"
+    assert prefs.runs_root(create=False).name == "courtside-runs"
     name = train_ops.run_name("My Scene/1", ["/a/x.bvh", "/a/y.bvh"])
     assert name.startswith("My_Scene_1-") and name == train_ops.run_name("My Scene/1", ["/a/y.bvh", "/a/x.bvh"])
 
@@ -331,17 +334,17 @@ def test_the_network_survives_save_and_reload(staged_run, tmp_path):
     blend = tmp_path / "scene.blend"
     bpy.ops.wm.save_as_mainfile(filepath=str(blend))
     bpy.ops.wm.read_factory_settings(use_empty=True)
-    network_ui.clear_cache()
+    network_data.clear_cache()
     bpy.ops.wm.open_mainfile(filepath=str(blend))
     scene = bpy.context.scene
     network = scene.courtside.network
     assert (network.filepath, network.name, network.experts) == (str(good), "model.npz", 2)
-    assert not network_ui.is_in_memory(scene)
-    assert network_ui.active_bundle(scene).experts == 2 and network_ui.is_in_memory(scene)
+    assert not network_data.is_in_memory(scene)
+    assert network_data.active_bundle(scene).experts == 2 and network_data.is_in_memory(scene)
 
 
 def test_load_default_network(staged_run, tmp_path, monkeypatch):
-    monkeypatch.setattr(network_ui, "default_network_candidates", lambda: [tmp_path / "presets" / "default.npz"])
+    monkeypatch.setattr(network_data, "default_network_candidates", lambda: [tmp_path / "presets" / "default.npz"])
     with pytest.raises(RuntimeError, match="poll"):  # no default network installed: the button is off
         bpy.ops.courtside.load_default_network()
     (tmp_path / "presets").mkdir()
@@ -388,39 +391,39 @@ def draw(panel_class) -> dict:
 
 
 def test_network_and_live_panels_agree_and_live_shows_no_step_time_before_a_run(monkeypatch, tmp_path):
-    assert network_ui.default_network_path() is not None  # the repository ships one
+    assert network_data.default_network_path() is not None  # the repository ships one
     shipped = "Default network (shipped, loads when first used)"
-    network, live = draw(network_ui.COURTSIDE_PT_network), draw(live_ui.COURTSIDE_PT_live)
+    network, live = draw(network_panels.COURTSIDE_PT_network), draw(live_panel.COURTSIDE_PT_live)
     assert shipped in network["labels"] and f"Network: {shipped}" in live["labels"]
     assert not any("No network" in line for line in network["labels"] + live["labels"])
     assert "Step time: not run yet" in live["labels"]
     assert not any("ms/step" in line for line in live["labels"])
 
-    monkeypatch.setattr(network_ui, "default_network_candidates", lambda: [tmp_path / "missing.npz"])
-    network, live = draw(network_ui.COURTSIDE_PT_network), draw(live_ui.COURTSIDE_PT_live)
+    monkeypatch.setattr(network_data, "default_network_candidates", lambda: [tmp_path / "missing.npz"])
+    network, live = draw(network_panels.COURTSIDE_PT_network), draw(live_panel.COURTSIDE_PT_live)
     assert "No network: load or train one" in network["labels"]
     assert "Network: No network: load or train one" in live["labels"]
 
     status = bpy.context.window_manager.courtside_live
     status.ms_input, status.ms_network, status.ms_pose, status.ms_total = 0.25, 2.0, 0.5, 2.75
     try:
-        assert "2.8 ms/step (input 0.2, network 2.0, pose 0.5)" in draw(live_ui.COURTSIDE_PT_live)["labels"]
+        assert "2.8 ms/step (input 0.2, network 2.0, pose 0.5)" in draw(live_panel.COURTSIDE_PT_live)["labels"]
     finally:
         status.ms_input = status.ms_network = status.ms_pose = status.ms_total = 0.0
 
 
 def test_network_panel_shows_the_network_training_settings_and_progress(staged_run, tmp_path, monkeypatch):
-    monkeypatch.setattr(network_ui, "default_network_candidates", lambda: [staged_run.result()])
-    record = draw(network_ui.COURTSIDE_PT_network)
+    monkeypatch.setattr(network_data, "default_network_candidates", lambda: [staged_run.result()])
+    record = draw(network_panels.COURTSIDE_PT_network)
     assert "Default network (shipped, loads when first used)" in record["labels"]
     assert [op for op, _ in record["operators"]] == ["courtside.load_network", "courtside.load_default_network"]
     assert bpy.ops.courtside.load_network(filepath=str(staged_run.result())) == {'FINISHED'}
-    record = draw(network_ui.COURTSIDE_PT_network)
+    record = draw(network_panels.COURTSIDE_PT_network)
     assert "model.npz" in record["labels"] and "2 experts, hidden 32 x 32" in record["labels"]
     assert "Trained on: 06_02, 06_06" in record["labels"]
 
     bpy.context.scene.courtside.training.run_folder = str(staged_run.run_dir)  # has a checkpoint
-    record = draw(train_ops.COURTSIDE_PT_network_training)
+    record = draw(network_panels.COURTSIDE_PT_network_training)
     assert {"epochs", "experts", "hidden", "seed", "device", "run_folder"} <= set(record["props"])
     assert ("courtside.train_network", "Resume (epoch 2/2)") in record["operators"]
     assert ("courtside.train_network", "Start Over") in record["operators"]
@@ -429,7 +432,7 @@ def test_network_panel_shows_the_network_training_settings_and_progress(staged_r
     running.progress.state, running.progress.step, running.progress.total_steps = "RUNNING", 5, 20
     monkeypatch.setattr(train_ops, "_session", running)
     train_ops.apply_progress(bpy.context.window_manager.courtside_training, running.progress)
-    record = draw(train_ops.COURTSIDE_PT_network_training)
+    record = draw(network_panels.COURTSIDE_PT_network_training)
     assert "[progress 0.25] 25 %  step 5/20" in record["labels"]
     assert ("courtside.cancel_training", "Cancel (Esc)") in record["operators"]
     assert not bpy.ops.courtside.train_network.poll()  # one run at a time

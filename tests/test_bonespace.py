@@ -2,7 +2,8 @@
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from addon.core.bonespace import pose_basis
+from addon.core.bonespace import clip_from_basis, pose_basis, root_translations, split_transform
+from addon.core.skeleton import Skeleton
 from addon.core.skeleton import forward_kinematics, local_from_world
 
 
@@ -59,3 +60,36 @@ def test_local_from_world_inverts_fk():
     rot, trans = local_from_world(parents, g_rot, g_pos)
     np.testing.assert_allclose(trans, translations, atol=1e-12)
     np.testing.assert_allclose(np.abs(np.sum(rot * rotations, axis=-1)), 1.0, atol=1e-12)
+
+
+def test_clip_from_basis_inverts_pose_basis():
+    rng = np.random.default_rng(7)
+    parents = np.array([-1, 0, 1, 2, 1, 4, -1])
+    rotations = random_quats((5, 7), 11)
+    translations = rng.normal(size=(5, 7, 3))
+    rest_head = rng.normal(size=(7, 3))
+    rest_rot = random_quats((7,), 12)
+    world = (random_quats((1,), 13)[0], 1.7, np.array([2.0, -0.5, 0.25]))
+    basis_rot, basis_loc = pose_basis(parents, rotations, translations, rest_rot, rest_head, world)
+    back_rot, back_trans = clip_from_basis(parents, basis_rot, basis_loc, rest_rot, rest_head, world)
+    np.testing.assert_allclose(back_trans, translations, atol=1e-12)
+    np.testing.assert_allclose(np.abs(np.sum(back_rot * rotations, axis=-1)), 1.0, atol=1e-12)
+
+
+def test_split_transform_of_a_scaled_rotation():
+    q = random_quats((1,), 21)[0]
+    matrix = np.eye(4)
+    matrix[:3, :3] = Rotation.from_quat(np.roll(q, -1)).as_matrix() * 2.5
+    matrix[:3, 3] = [1.0, 2.0, 3.0]
+    rot, scale, loc = split_transform(matrix)
+    assert abs(abs(float(np.dot(rot, q))) - 1.0) < 1e-12
+    assert abs(scale - 2.5) < 1e-12
+    np.testing.assert_array_equal(loc, [1.0, 2.0, 3.0])
+
+
+def test_root_translations_replace_only_the_roots():
+    skeleton = Skeleton(["a", "b", "c"], [-1, 0, 1], np.arange(9.0).reshape(3, 3))
+    roots = np.array([[10.0, 11.0, 12.0], [20.0, 21.0, 22.0]])  # two frames
+    out = root_translations(skeleton, roots)
+    np.testing.assert_array_equal(out[:, 0], roots)
+    np.testing.assert_array_equal(out[:, 1:], np.broadcast_to(skeleton.offsets[1:], (2, 2, 3)))

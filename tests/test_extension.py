@@ -127,7 +127,7 @@ def test_linux_zip_holds_the_package_and_only_the_linux_wheels(linux_zip):
     assert linux_zip.name == "courtside-0.1.0-linux_x64.zip"
     names = zipfile.ZipFile(linux_zip).namelist()
     assert {"blender_manifest.toml", "__init__.py", "core/__init__.py"} <= set(names)
-    assert {"training/__main__.py", "blender/launcher.py"} <= set(names)  # the trainer runs from the extension
+    assert {"training/__main__.py", "blender/jobs/launcher.py"} <= set(names)  # the trainer runs from the extension
     wheels = [name for name in names if name.endswith(".whl")]
     assert len(wheels) == 2, wheels
     assert any(n.startswith("wheels/hidapi-0.15.0-cp311-") and "manylinux" in n for n in wheels)

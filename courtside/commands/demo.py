@@ -105,8 +105,9 @@ def _demo(args, bundle, curves, style, seconds: float, paths: dict) -> int:
 
         ensure_registered()
         bpy.ops.wm.read_factory_settings(use_empty=True)
-    from addon.blender import convert, preview
-    from addon.blender.bake import bake_take
+    from addon.blender.data import convert
+    from addon.blender.jobs import preview
+    from addon.blender.jobs.bake import bake_take
 
     context = bpy.context
     scene = context.scene

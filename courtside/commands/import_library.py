@@ -39,7 +39,7 @@ def run(args: argparse.Namespace) -> int:
 
         ensure_registered()
         bpy.ops.wm.read_factory_settings(use_empty=True)
-    from addon.blender import ops_import
+    from addon.blender.ops import import_ops
     from addon.core.library import BLENDER_MOCAP_EXTENSIONS, find_mocap
 
     files = find_mocap(args.paths, BLENDER_MOCAP_EXTENSIONS)
@@ -53,7 +53,7 @@ def run(args: argparse.Namespace) -> int:
                                            skip_bad_files=args.skip_bad_files)
     except RuntimeError as error:  # the operator's ERROR report: names the file, the line and the problem
         return _fail(report_text(error))
-    job = ops_import.last_job
+    job = import_ops.last_job
     summaries = job.summaries  # from the core clips: exact (library entries hold float32 copies)
     if args.blend:
         try:

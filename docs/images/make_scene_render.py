@@ -33,7 +33,8 @@ def main() -> int:
     with quiet():
         ensure_registered()
         bpy.ops.wm.read_factory_settings(use_empty=True)
-    from addon.blender import ball_object, clip_store, preview
+    from addon.blender.data import ball as ball_object, library as clip_library
+    from addon.blender.jobs import preview
     from addon.core.labels import values_from_segments
 
     with tempfile.TemporaryDirectory(prefix="courtside_render_") as tmp:
@@ -55,7 +56,7 @@ def main() -> int:
         ball = ball_object.find_ball(entry)
         if ball is not None:
             ball.color = (0.95, 0.42, 0.08, 1.0)  # the contact sheet's basketball orange
-        labels = values_from_segments(clip_store.segments_of(entry), entry.frames)
+        labels = values_from_segments(clip_library.segments_of(entry), entry.frames)
         raw = Path(tmp) / "scene.png"
         with quiet():
             preview.render_contact_sheet(scene, armature, raw, frames, fps=entry.fps, columns=4, cell=(300, 420),

@@ -1,0 +1,215 @@
+"""A Workbench contact sheet of a motion: a grid of rendered frames in one PNG, to look at a bake.
+
+Armatures do not render, so the character gets a body: one mesh of tapered bone shapes, each
+weighted to its bone and deformed by an Armature modifier (so it follows any Action or NLA
+strip). Each cell is rendered with an orthographic camera that follows the character's hips,
+from the side, with the time and the strongest action label stamped into the cell.
+"""
+from __future__ import annotations
+
+import os
+import tempfile
+from pathlib import Path
+
+import bpy
+import numpy as np
+
+from ...core.atomic import write_atomic_path
+from ...core.errors import CourtsideError
+from ...core.labels import LABELS
+
+BODY_SUFFIX = " Body"
+BODY_RADIUS_M = 0.06  # half-width of a bone shape at its widest (a fifth of the way from the head)
+CAMERA_NAME = "Courtside Preview Camera"
+SHEET_VIEW_M = 2.6  # height of the world seen in one cell (orthographic scale)
+VIEW_ROTATION = (np.radians(72.0), 0.0, np.radians(-35.0))  # camera Euler XYZ: a 3/4 view from the front left, above
+
+
+def _bone_shape(head: np.ndarray, tail: np.ndarray, radius: float) -> np.ndarray:
+    """The 6 vertices of an octahedral bone (Blender's own bone display shape) from head to tail."""
+    axis = tail - head
+    length = float(np.linalg.norm(axis))
+    direction = axis / length if length > 1e-9 else np.array([0.0, 0.0, 1.0])
+    helper = np.array([1.0, 0.0, 0.0]) if abs(direction[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
+    u = np.cross(direction, helper)
+    u /= np.linalg.norm(u)
+    v = np.cross(direction, u)
+    r = min(radius, 0.25 * max(length, 1e-3))
+    waist = head + 0.2 * axis
+    return np.array([head, waist + r * u, waist + r * v, waist - r * u, waist - r * v, tail])
+
+
+_OCTAHEDRON_FACES = [(0, 2, 1), (0, 3, 2), (0, 4, 3), (0, 1, 4), (5, 1, 2), (5, 2, 3), (5, 3, 4), (5, 4, 1)]
+
+
+def ensure_body(armature, color=(0.18, 0.42, 0.85, 1.0)):
+    """The armature's body mesh "<armature> Body" (made once, reused): one octahedron per bone."""
+    name = armature.name + BODY_SUFFIX
+    body = bpy.data.objects.get(name)
+    if body is not None and body.type == 'MESH' and body.parent is armature:
+        return body
+    bones = armature.data.bones
+    vertices, faces, groups = [], [], []
+    for bone in bones:
+        base = len(vertices)
+        vertices.extend(_bone_shape(np.array(bone.head_local), np.array(bone.tail_local), BODY_RADIUS_M))
+        faces.extend(tuple(base + i for i in face) for face in _OCTAHEDRON_FACES)
+        groups.append((bone.name, list(range(base, base + 6))))
+    mesh = bpy.data.meshes.new(name)
+    mesh.from_pydata([tuple(v) for v in vertices], [], faces)
+    mesh.update()
+    body = bpy.data.objects.new(name, mesh)
+    for collection in armature.users_collection:
+        collection.objects.link(body)
+    body.parent = armature
+    body.color = color
+    for bone_name, indices in groups:
+        body.vertex_groups.new(name=bone_name).add(indices, 1.0, 'REPLACE')
+    modifier = body.modifiers.new("Armature", 'ARMATURE')
+    modifier.object = armature
+    return body
+
+
+def _camera(scene):
+    camera = bpy.data.objects.get(CAMERA_NAME)
+    if camera is None:
+        camera = bpy.data.objects.new(CAMERA_NAME, bpy.data.cameras.new(CAMERA_NAME))
+        scene.collection.objects.link(camera)
+    camera.data.type = 'ORTHO'
+    camera.data.ortho_scale = SHEET_VIEW_M
+    camera.rotation_mode = 'XYZ'
+    camera.rotation_euler = VIEW_ROTATION
+    return camera
+
+
+def _view_direction() -> np.ndarray:
+    """Where the preview camera looks (its local -Z) in the world."""
+    from mathutils import Euler, Vector
+    return np.array(Euler(VIEW_ROTATION, 'XYZ').to_matrix() @ Vector((0.0, 0.0, -1.0)))
+
+
+def _floor(scene):
+    name = "Courtside Preview Floor"
+    floor = bpy.data.objects.get(name)
+    if floor is None:
+        mesh = bpy.data.meshes.new(name)
+        s = 30.0
+        mesh.from_pydata([(-s, -s, 0), (s, -s, 0), (s, s, 0), (-s, s, 0)], [], [(0, 1, 2, 3)])
+        floor = bpy.data.objects.new(name, mesh)
+        scene.collection.objects.link(floor)
+        floor.color = (0.72, 0.52, 0.32, 1.0)  # a maple court
+    return floor
+
+
+def _setup_render(scene, width: int, height: int) -> None:
+    scene.render.engine = 'BLENDER_WORKBENCH'
+    scene.render.resolution_x, scene.render.resolution_y = width, height
+    scene.render.resolution_percentage = 100
+    scene.render.image_settings.file_format = 'PNG'
+    scene.render.image_settings.color_mode = 'RGB'
+    shading = scene.display.shading
+    shading.light = 'STUDIO'
+    shading.color_type = 'OBJECT'
+    shading.show_shadows = True
+    shading.show_cavity = False
+    if scene.world is None:
+        scene.world = bpy.data.worlds.new("Courtside Preview")
+    scene.world.color = (0.05, 0.055, 0.065)
+    render = scene.render
+    render.use_stamp = True
+    for flag in ("date", "time", "render_time", "frame", "frame_range", "memory", "hostname", "camera", "lens",
+                 "scene", "marker", "filename", "sequencer_strip"):
+        setattr(render, f"use_stamp_{flag}", False)
+    render.use_stamp_note = True
+    render.stamp_font_size = max(12, height // 22)
+
+
+def _hips(armature) -> np.ndarray:
+    root = next(b for b in armature.pose.bones if b.parent is None)
+    return np.array(armature.matrix_world @ root.head)
+
+
+def _cell_note(frame_index: int, fps: float, labels: np.ndarray | None) -> str:
+    note = f"{frame_index / fps:5.2f} s"
+    if labels is not None and 0 <= frame_index < len(labels):
+        k = int(np.argmax(labels[frame_index]))
+        note += f"  {LABELS[k]}"
+    return note
+
+
+def render_contact_sheet(scene, armature, path, frames, *, fps: float, first_frame: int = 1, columns: int = 4,
+                         cell: tuple[int, int] = (320, 400), labels: np.ndarray | None = None) -> Path:
+    """Render `frames` (indices into the motion; frame i plays at scene frame first_frame + i) of
+    `armature` and write them as one PNG grid to `path` (temporary name, then renamed).
+    The scene's render settings, camera and frame are restored afterwards."""
+    path = Path(path)
+    frames = [int(f) for f in frames]
+    if not frames:
+        raise CourtsideError("no frames to render for the contact sheet", path)
+    ensure_body(armature)
+    _floor(scene)
+    ball = armature.get("courtside_ball")
+    if ball is not None:
+        ball.color = (0.95, 0.42, 0.08, 1.0)  # a basketball
+    saved_camera, saved_frame = scene.camera, scene.frame_current
+    saved_engine = scene.render.engine
+    saved_size = (scene.render.resolution_x, scene.render.resolution_y, scene.render.resolution_percentage)
+    saved_path, saved_stamp = scene.render.filepath, scene.render.use_stamp
+    camera = _camera(scene)
+    scene.camera = camera
+    view = _view_direction()
+    width, height = cell
+    _setup_render(scene, width, height)
+    rows = -(-len(frames) // columns)
+    sheet = np.ones((rows * height, columns * width, 4), dtype=np.float32)
+    sheet[..., :3] = 0.1
+    try:
+        with tempfile.TemporaryDirectory(prefix="courtside_sheet_") as tmp:
+            for k, frame_index in enumerate(frames):
+                scene.frame_set(first_frame + frame_index)
+                target = _hips(armature)
+                target[2] = 0.8
+                camera.location = tuple(target - 10.0 * view)
+                scene.render.stamp_note_text = _cell_note(frame_index, fps, labels)
+                scene.render.filepath = os.path.join(tmp, f"cell_{k:03d}.png")
+                bpy.ops.render.render(write_still=True)
+                image = bpy.data.images.load(scene.render.filepath)
+                try:
+                    pixels = np.empty(width * height * 4, dtype=np.float32)
+                    image.pixels.foreach_get(pixels)
+                finally:
+                    bpy.data.images.remove(image)
+                row, col = divmod(k, columns)
+                y0 = (rows - 1 - row) * height  # Blender images start at the bottom row
+                sheet[y0:y0 + height, col * width:(col + 1) * width] = pixels.reshape(height, width, 4)
+            _save_png(sheet, path)
+    finally:
+        scene.camera = saved_camera
+        scene.render.engine = saved_engine
+        scene.render.resolution_x, scene.render.resolution_y, scene.render.resolution_percentage = saved_size
+        scene.render.filepath, scene.render.use_stamp = saved_path, saved_stamp
+        scene.frame_set(saved_frame)
+    return path
+
+
+def _save_png(pixels: np.ndarray, path: Path) -> None:
+    """Write (H, W, 4) pixels (bottom row first, as Blender stores them) through a temporary name."""
+    height, width = pixels.shape[:2]
+    image = bpy.data.images.new("Courtside contact sheet", width, height, alpha=False)
+
+    def save(tmp: Path) -> None:
+        image.filepath_raw = str(tmp)
+        image.file_format = 'PNG'
+        try:
+            image.save()
+        except RuntimeError as exc:
+            raise CourtsideError(f"cannot write the contact sheet ({exc})", path) from None
+
+    try:
+        image.pixels.foreach_set(pixels.ravel())
+        write_atomic_path(path, save)
+    finally:
+        bpy.data.images.remove(image)
+
+
+__all__ = ["ensure_body", "render_contact_sheet"]

@@ -1,0 +1,1 @@
+"""Every operator (`courtside.*`); failures reach the user through `reporting.reports_errors`."""

@@ -1,0 +1,1 @@
+"""Property groups, panels, UI lists, key maps and the add-on preferences."""
