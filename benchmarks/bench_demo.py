@@ -2,7 +2,7 @@
 
 The demo's work, in this process: the shipped showcase preset (14 s) run by the shipped network in
 the `subtle` style (`core.synthesis.synthesize`), then baked onto a fresh armature in Blender
-(`blender.bake.bake_take`: Action, NLA strip, ball, signal curves). Repeated; prints each part,
+(`blender.jobs.bake.bake_take`: Action, NLA strip, ball, signal curves). Repeated; prints each part,
 the median and the speed-up over real time. Then the whole command end to end (a subprocess,
 files and contact sheet included) once, for the wall time a user waits.
 

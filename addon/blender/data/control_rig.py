@@ -35,10 +35,6 @@ DESCRIPTIONS = {
 }
 
 
-def data_path(channel: str) -> str:
-    return f'["{channel}"]'
-
-
 def is_control_rig(obj) -> bool:
     return obj is not None and bool(obj.get(RIG_KEY))
 
@@ -54,7 +50,7 @@ def ensure_channels(obj) -> None:
                   description=DESCRIPTIONS.get(name, name))
         # Library overrides and the Graph Editor: animatable, overridable.
         try:
-            obj.property_overridable_library_set(data_path(name), True)
+            obj.property_overridable_library_set(anim.property_path(name), True)
         except (TypeError, ValueError, AttributeError):
             pass
 
@@ -135,7 +131,7 @@ def key_preset(obj, curves: control_curves.ControlCurves, start_frame: float, fp
         action.name = f"{obj.name} {curves.name}"
     for name, (times, values) in curves.channels.items():
         frames = start_frame + np.asarray(times, dtype=np.float64) * fps
-        fcurve = anim.new_fcurve(container, data_path(name), 0, GROUP)
+        fcurve = anim.new_fcurve(container, anim.property_path(name), 0, GROUP)
         anim.write_keys(fcurve, frames.astype(np.float32), np.asarray(values, dtype=np.float32))
         fcurve.update()
     obj["courtside_control_preset"] = curves.name
