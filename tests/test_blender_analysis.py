@@ -431,3 +431,14 @@ def test_register_unregister_register_removes_keymaps(clips):
     assert bpy.types.COURTSIDE_PT_labels.bl_category == "Courtside"
     import_clip(clips, "06_02.bvh")
     assert bpy.ops.courtside.label_set(label='move', start=1, end=3) == {'FINISHED'}
+
+
+def test_a_clip_too_short_for_phases_is_analysed_without_them(tmp_path, cmu):
+    from test_cli import _first_frames
+
+    _first_frames(cmu / "06_02.bvh", tmp_path / "short.bvh", 56)
+    entry = import_clip(tmp_path, "short.bvh")
+    assert bpy.ops.courtside.analyze_clip() == {'FINISHED'}
+    found = anim.property_curves(entry.action)
+    assert len(found) == len(CONTACT_BONES)  # the contact curves, no phase curves
+    assert entry.analyzed and sidecar_of(tmp_path / "short.bvh")["phases"]["missing"]

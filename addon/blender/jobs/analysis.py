@@ -184,7 +184,10 @@ def apply(context, entry, result: ClipResult) -> None:
     if result.ball_track is not None:
         ball.write_track(context.scene, entry, result.ball_track)
     anim.bake_contacts(entry.armature, entry.action, analysis.contacts)
-    anim.bake_phases(entry.armature, entry.action, analysis.phases.vectors)
+    if analysis.phases is not None:
+        anim.bake_phases(entry.armature, entry.action, analysis.phases.vectors)
+    else:  # a clip too short for local phases keeps its ball, contacts and labels
+        result.warnings.append(f"{entry.name}: no local phases ({analysis.phases_missing})")
     library.store_segments(entry, analysis.segments)
     entry.labels_edited = analysis.labels_edited
     entry.contacts_json = json.dumps({bone: intervals(analysis.contacts[:, k])
