@@ -33,10 +33,7 @@ DT = 1.0 / 30.0
 
 
 def _controller_class():
-    try:
-        from addon.core.runtime.controller import Controller
-    except ImportError:
-        from addon.core.controller import Controller
+    from addon.core.runtime.controller import Controller
     return Controller
 
 

@@ -16,7 +16,7 @@ import numpy as np
 
 from addon.core.analysis import ClipAnalysis, analyze_clip
 from addon.core.errors import CourtsideError
-from addon.core.features import PAST_KEYS, FeatureLayout
+from addon.core.features import FPS, PAST_KEYS, FeatureLayout
 from addon.core.library import find_mocap, load_clip
 from addon.core.mirror import lateral_axis, mirror_clip, reflect_vectors
 from addon.core.motion_features import (BALL_KEY_OFFSETS, KEY_OFFSETS, PHASE_KEY_OFFSETS, ball_features,
@@ -32,7 +32,7 @@ SEQUENCE_LENGTH = 8
 @dataclass
 class DatasetSettings:
     paths: list[str] = field(default_factory=lambda: ["../shared/data/cmu"])
-    fps: float = 30.0
+    fps: float = FPS
     shifts: int = 2  # frame-shift variants per clip (the paper exports twice)
     mirror: bool = True
     validation_fraction: float = 0.15

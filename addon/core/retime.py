@@ -15,6 +15,7 @@ import numpy as np
 from . import quat
 from .clip import Clip
 from .errors import CourtsideError
+from .features import FPS
 from .take import Take
 
 
@@ -26,7 +27,7 @@ def _whole_ratio(source_fps: float, fps: float) -> int | None:
     return int(round(ratio)) if abs(ratio - round(ratio)) < WHOLE_RATIO_TOLERANCE else None
 
 
-def picked_frames(clip: Clip, fps: float = 30.0, shift: int = 0) -> np.ndarray:
+def picked_frames(clip: Clip, fps: float = FPS, shift: int = 0) -> np.ndarray:
     """The source frames of the clip at `fps` starting `shift` frames in, for a rate that divides the
     clip's (a CourtsideError naming the clip otherwise): the frames `resample` keeps, for picking
     per-frame data that cannot be blended (contacts, labels) at the same times."""
@@ -36,7 +37,7 @@ def picked_frames(clip: Clip, fps: float = 30.0, shift: int = 0) -> np.ndarray:
     return np.arange(shift, clip.frames, step)
 
 
-def resample(clip: Clip, fps: float = 30.0, shift: int = 0) -> Clip:
+def resample(clip: Clip, fps: float = FPS, shift: int = 0) -> Clip:
     """The clip at `fps`, starting `shift` source frames in."""
     ratio = clip.fps / fps
     if ratio < 1 - 1e-9:

@@ -13,6 +13,7 @@ import numpy as np
 
 from ...core import control_curves
 from ...core.control_mapping import Controls
+from ...core.features import FRAME_S
 from . import anim
 
 RIG_NAME = "Control Rig"
@@ -105,11 +106,11 @@ class RigSampler:
             out[name] = min(max(value, low), high) if np.isfinite(value) else neutral
         return out
 
-    def controls(self, frame: float, dt: float = 1.0 / 30.0) -> Controls:
+    def controls(self, frame: float, dt: float = FRAME_S) -> Controls:
         return Controls.from_dict(self.values(frame), dt)
 
 
-def sample_rig(obj, frame: float, dt: float = 1.0 / 30.0) -> Controls:
+def sample_rig(obj, frame: float, dt: float = FRAME_S) -> Controls:
     """The rig's (animated) channel values at `frame` as Controls."""
     return RigSampler(obj).controls(frame, dt)
 

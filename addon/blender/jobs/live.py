@@ -36,6 +36,7 @@ from ...core.bonespace import pose_basis, root_translations
 from ...core.control_mapping import Controls, GamepadMapper, KeyboardMapper, normalise_keys
 from ...core.runtime.controller import Controller
 from ...core.errors import CourtsideError
+from ...core.features import FRAME_S
 from ...core.skeleton import Skeleton
 from ...core.take import TakeRecorder
 from ..data import anim, control_rig
@@ -45,7 +46,7 @@ from ..data.armature import armature_rest, armature_skeleton, skeleton_differenc
 KEYBOARD, GAMEPAD, RIG = 'KEYBOARD', 'GAMEPAD', 'RIG'
 SHARED_BALL = "Courtside Live Ball"  # the one ball sphere of a shared-ball session
 SOURCES = (KEYBOARD, GAMEPAD, RIG)
-STEP_S = 1.0 / 30.0
+STEP_S = FRAME_S  # one network frame a tick
 
 
 @dataclass
