@@ -5,12 +5,15 @@ starts to brake (its downward speed peaks), the ball falls, bounces off the floo
 and meets a hand again; two palms close together hold it; a hold that rises above the head ends in
 a shot. The solver turns those events into a physically consistent track:
 
-- possession: the ball centre sits one radius under the palm (one hand) or between the palms
-  (hold), so the hand-ball distance is 0 there;
+- possession: the ball centre sits one radius out along the palm normal (one hand) or between the
+  palms (hold), so the hand-ball distance is 0 there; after a dribble push's speed peak it rolls off
+  the fingertips on its own ballistic path;
 - flight between a release and the next catch: a gravity parabola down to a floor bounce and a
   parabola up, solved exactly through both end points; the catch frame is chosen among candidate
   frames to best match the hand's velocity at release and at the catch (no impulse from nowhere);
-- after the last release (or a shot): free ballistic flight with bounces until the clip ends.
+- after the last release: a final catch by either hand when a flight agrees with that hand, else
+  free ballistic flight with bounces until the clip ends; after a hold the hand that kept the ball
+  carries it (the other hand's motion is no dribble).
 Frames no event explains are left NaN and reported as unsolved ranges, never faked.
 """
 from __future__ import annotations
@@ -23,7 +26,7 @@ from .ball import BALL_RADIUS_M
 from .contacts import BodyPoints, debounce, intervals
 
 GRAVITY = 9.81
-FLIGHT_MIN_S = 0.2  # shortest dribble flight (release to catch)
+FLIGHT_MIN_S = 0.15  # shortest dribble flight (release to catch)
 FLIGHT_MAX_S = 1.5
 CONTACT_MIN_S = 0.06  # shortest time a hand keeps the ball before pushing again
 RELEASE_SPEED_MIN = 0.5  # m/s downward palm speed that counts as a dribble push
@@ -41,6 +44,8 @@ RELEASE_FIT_S = 0.05  # the release velocity: slope of the held ball over this l
 SHOT_FLIGHT_MAX_S = 1.0  # after this (or once it falls back to release height) a shot meets rim or board
 RELEASE_SPEED_MAX = 12.0
 CATCH_REACH = 0.15  # m: a free ball coming back this close to the dribbling hand is caught
+FINGER_REACH_M = 0.1  # a pushed ball leaves the fingertips once this far ahead of the braking palm
+FLIGHT_COST_MAX = 2.0  # m/s: a flight whose end velocities miss the hands' by more is no flight
 CARRY_TEST_S = 0.1  # after a hold, the hand whose ball stays within CATCH_REACH this long carries it
 
 
@@ -105,15 +110,35 @@ class _Solver:
             out = centre[:, None] - palms
             dist = np.maximum(np.linalg.norm(out, axis=-1, keepdims=True), 1e-9)
             centre = centre + np.mean((self.s.radius - dist) * out / dist, axis=1)
-        return centre
+        # Palms more than a ball's width apart: it rests against the nearer one (touching a hand).
+        out = centre[:, None] - palms
+        dist = np.linalg.norm(out, axis=-1)
+        near = np.argmin(dist, axis=1)
+        rows = np.arange(len(centre))
+        apart = np.linalg.norm(palms[:, 0] - palms[:, 1], axis=-1) > 2 * self.s.radius
+        gap = np.where(apart, np.maximum(dist[rows, near] - self.s.radius, 0.0), 0.0)
+        return centre - (gap / np.maximum(dist[rows, near], 1e-9))[:, None] * out[rows, near]
 
     # ---- event detection ----
     def holds(self) -> list[list[int]]:
-        """Runs where one sphere touches both palms: each palm within radius + HOLD_MARGIN of the
-        centre midway between the one-hand centres, i.e. those centres within 2 HOLD_MARGIN."""
+        """Runs where one sphere touches both palms. A hold starts where each palm is within radius +
+        HOLD_MARGIN of the centre midway between the one-hand centres (those centres within
+        2 HOLD_MARGIN) and the palms face each other (two palms facing the same way, as they pass
+        over a crossover dribble, hold nothing between them). It lasts while the palms stay close
+        enough for one ball to touch both (2 (radius + HOLD_MARGIN) apart), whichever way the hands
+        turn on it. Both need palm normals measured from finger bases."""
+        gap = int(round(HOLD_GAP_S * self.fps))
         apart = np.linalg.norm(self.held[:, 0] - self.held[:, 1], axis=-1)
-        mask = debounce(apart < 2 * HOLD_MARGIN, int(round(HOLD_GAP_S * self.fps)), 1)
-        return [r for r in intervals(mask) if (r[1] - r[0] + 1) >= HOLD_MIN_S * self.fps]
+        grip = apart < 2 * HOLD_MARGIN
+        keep = grip
+        if self.p.measured_normals:  # the hand-bone fallback's normals point down: no facing, no turning
+            grip &= np.sum(self.p.palm_normals[:, 0] * self.p.palm_normals[:, 1], axis=-1) < 0
+            span = np.linalg.norm(self.p.palms[:, 0] - self.p.palms[:, 1], axis=-1)
+            keep = (span <= 2 * (self.s.radius + HOLD_MARGIN)) | grip
+        grip = debounce(grip, gap, 1)
+        keep = debounce(keep | grip, gap, 1)
+        runs = [r for r in intervals(keep) if grip[r[0]:r[1] + 1].any()]
+        return [[int(s + np.argmax(grip[s:e + 1])), e] for s, e in runs if (e - s + 1) >= HOLD_MIN_S * self.fps]
 
     def dribble_releases(self, hold_mask: np.ndarray) -> list[tuple[int, int]]:
         vz = self.vel[..., 2]
@@ -178,7 +203,8 @@ class _Solver:
         best = int(np.argmin(cost))
         if not np.isfinite(cost[best]):
             return None
-        return int(cands[best]), float(vz0[best]), float(t1[best]), v_xy[best], float(floor_z[best])
+        return (int(cands[best]), float(vz0[best]), float(t1[best]), v_xy[best], float(floor_z[best]),
+                float(cost[best]))
 
     def bounce_height(self, start_pos, targets) -> np.ndarray:
         """Ball-centre height at a floor bounce halfway between start and target (floor may tilt)."""
@@ -281,8 +307,11 @@ class _Solver:
         hand = int(np.argmin(drift))
         return hand if drift[hand] <= CATCH_REACH else None
 
-    def final_catch(self, release: int, start_pos, velocity, hand: int):
-        """After the last dribble: the frame where the free ball comes back to the hand, or None."""
+    def final_catch(self, release: int, start_pos, velocity, dribbling: int):
+        """After the last dribble: (hand, flight) of the hand the free ball comes back to (its free
+        bounce within CATCH_REACH of the hand), solved like any catch and kept when its end velocities
+        agree with that hand's; the other hand only where the dribbling hand has none. None: it
+        bounces away freely."""
         g = self.s.gravity
         frames = np.arange(release + 1, self.frames)
         tau = (frames - release) / self.fps
@@ -291,10 +320,37 @@ class _Solver:
         t_hit = (velocity[2] + np.sqrt(velocity[2] ** 2 + 2 * g * max(a, 0.0))) / g
         v_up = -self.s.restitution * (velocity[2] - g * t_hit)
         rise = tau - t_hit
-        z = floor_z + v_up * rise - g * rise ** 2 / 2
-        ball = np.column_stack([start_pos[:2] + velocity[:2] * tau[:, None], z])
-        close = (rise > 0) & (np.linalg.norm(ball - self.hand_ball(hand, frames), axis=-1) < CATCH_REACH)
-        return int(frames[np.argmax(close)]) if close.any() else None
+        ball = np.column_stack([start_pos[:2] + velocity[:2] * tau[:, None], floor_z + v_up * rise - g * rise ** 2 / 2])
+        for hand in (dribbling, 1 - dribbling):
+            close = (rise > 0) & (np.linalg.norm(ball - self.hand_ball(hand, frames), axis=-1) < CATCH_REACH)
+            if not close.any():
+                continue
+            reach = int(frames[np.argmax(close)])
+            lo, hi = max(release + int(FLIGHT_MIN_S * self.fps), reach - 3), min(reach + 3, self.frames - 1)
+            found = self.solve_flight(release, start_pos, velocity, np.arange(lo, hi + 1),
+                                      lambda c, h=hand: self.hand_ball(h, c), lambda c, h=hand: self.vel[c, h])
+            if found is not None and found[5] <= FLIGHT_COST_MAX:
+                return hand, found
+        return None
+
+    def roll_off(self, push: int, hand: int):
+        """(release frame, ball velocity) of a dribble push: past the hand's downward speed peak the
+        ball keeps that speed (and gravity) while the palm brakes, and leaves the fingertips once it
+        is FINGER_REACH_M ahead of where the palm would hold it. Frames after the peak follow that
+        ballistic path (the hand still touching)."""
+        start, velocity = self.held[push, hand].copy(), self.vel[push, hand].copy()
+        gravity = np.array([0.0, 0.0, self.s.gravity])
+        last = push
+        while last + 1 < self.frames:
+            tau = (last + 1 - push) / self.fps
+            ball = start + velocity * tau - gravity * tau ** 2 / 2
+            if (np.linalg.norm(ball - self.held[last + 1, hand]) > FINGER_REACH_M
+                    or self.p.height(ball) < self.s.radius):
+                break
+            last += 1
+            self.pos[last] = ball
+            self.holder[last] = hand
+        return last, velocity - gravity * (last - push) / self.fps
 
 
 def solve_ball(points: BodyPoints, fps: float, settings: BallSettings = BallSettings()) -> BallSolution:
@@ -305,17 +361,21 @@ def solve_ball(points: BodyPoints, fps: float, settings: BallSettings = BallSett
     hold_mask = np.zeros(F, dtype=bool)
     for s, e in hold_runs:
         hold_mask[s:e + 1] = True
-    # Possessions in time order: ("hand", start_hint, release frame, hand) or ("hold", start, end, None).
+    # Possessions in time order: ("hand", start_hint, push frame, hand) or ("hold", start, end, None).
     possessions = [("hand", None, f, h) for f, h in sv.dribble_releases(hold_mask)]
     possessions += [("hold", s, e, None) for s, e in hold_runs]
     possessions.sort(key=lambda p: p[2])
 
-    prev = None  # (kind, release frame, release pos, ball velocity) of the last possession
+    prev = None  # (kind, release frame, release pos, ball velocity, hand) of the last possession
     contact_min = max(int(CONTACT_MIN_S * fps), 1)
     for kind, start_hint, end, extra in possessions:
         if prev is not None and prev[0] == "shot":
             sol.notes.append(f"frames {end}: hand motion after the shot at frame {prev[1]} has no ball to hold")
             continue
+        if prev is not None and kind == "hand" and prev[0] == "hold_end" and prev[4] not in (None, extra):
+            continue  # after a hold the other hand carries the ball: this hand only lets go of it
+        if prev is not None and end <= prev[1]:
+            continue  # a push while the ball is still rolling off the last one
         if kind == "hand":
             hand = extra
             target = lambda c, h=hand: sv.hand_ball(h, c)  # noqa: E731
@@ -331,27 +391,35 @@ def solve_ball(points: BodyPoints, fps: float, settings: BallSettings = BallSett
             # close, with the ball lying on the floor before it when it starts that low, else unknown
             # (a catch of a ball thrown in from outside the clip).
             start = sv.resting_start(0 if kind == "hand" else start_hint, kind, extra)
-        elif prev[0] == "hold_end":  # handed over directly from a hold
+        elif prev[0] == "hold_end" and kind == "hand":  # the hand that kept the ball after the hold
             start = prev[1] + 1
+        elif prev[0] == "hold_end":  # hold to hold: the hand that kept the ball carried it between, if one did
+            start = start_hint
+            if prev[4] is not None:
+                between = np.arange(prev[1] + 1, start)
+                sv.pos[between] = sv.hand_ball(prev[4], between)
+                sv.holder[between] = prev[4]
         else:
             release = prev[1]
             lo = max(release + int(FLIGHT_MIN_S * fps), window[0] if window[0] is not None else 0)
             hi = min(release + int(FLIGHT_MAX_S * fps), window[1])
             found = sv.solve_flight(release, prev[2], prev[3], np.arange(lo, hi + 1), target, target_vel)
-            if found is None:
-                sol.notes.append(f"frames {release + 1}-{end}: no one-bounce flight from the release at frame "
-                                 f"{release} reaches the hand")
-                prev = None
-                continue
-            start, vz0, t1, v_xy, floor_z = found
-            sv.write_flight(release, start, prev[2], vz0, t1, v_xy, floor_z)
-            sol.events.append((start, "catch", "both" if kind == "hold" else ("left", "right")[extra]))
+            if found is None or found[5] > FLIGHT_COST_MAX:
+                # No flight the hands' velocities agree with: unknown until this hand (or both) has it.
+                start = start_hint if kind == "hold" else max(end - contact_min, release + 1)
+                sol.notes.append(f"frames {release + 1}-{start - 1}: no one-bounce flight from the release at "
+                                 f"frame {release} meets the hands' velocities at the next catch")
+            else:
+                start, vz0, t1, v_xy, floor_z, _ = found
+                sv.write_flight(release, start, prev[2], vz0, t1, v_xy, floor_z)
+                sol.events.append((start, "catch", "both" if kind == "hold" else ("left", "right")[extra]))
         frames = np.arange(start, end + 1)
         if kind == "hand":
             sv.pos[frames] = sv.hand_ball(hand, frames)
             sv.holder[frames] = hand
-            sol.events.append((end, "release", ("left", "right")[hand]))
-            prev = ("release", end, sv.pos[end].copy(), sv.vel[end, hand], hand)
+            release, velocity = sv.roll_off(end, hand)
+            sol.events.append((release, "release", ("left", "right")[hand]))
+            prev = ("release", release, sv.pos[release].copy(), velocity, hand)
         else:
             sv.pos[frames] = sv.hold_ball(frames)
             sv.holder[frames] = 2
@@ -361,7 +429,7 @@ def solve_ball(points: BodyPoints, fps: float, settings: BallSettings = BallSett
                 sol.events.append((end, "shot", "both"))
                 prev = ("shot", end, sv.pos[end].copy(), velocity, None)
             else:
-                prev = ("hold_end", end, sv.pos[end].copy(), velocity, None)
+                prev = ("hold_end", end, sv.pos[end].copy(), velocity, sv.keeper(end))
     _after_last(sv, prev)
     sol.unsolved = intervals(sv.holder == -2)
     return sol
@@ -369,7 +437,7 @@ def solve_ball(points: BodyPoints, fps: float, settings: BallSettings = BallSett
 
 def _after_last(sv: _Solver, prev) -> None:
     """The ball after the last possession: a shot's known flight, the last dribble's bounce back into
-    the hand (a final catch, carried to the end) or free bounces, or a one-hand carry after a hold."""
+    a hand (a final catch, carried to the end) or free bounces, or a one-hand carry after a hold."""
     F, sol = sv.frames, sv.sol
     if prev is None or prev[1] >= F - 1:
         return
@@ -386,28 +454,21 @@ def _after_last(sv: _Solver, prev) -> None:
                              "does not show")
         return
     if kind == "release":
-        catch = sv.final_catch(release, start_pos, velocity, hand)
-        if catch is None:
-            sv.write_free_flight(release, start_pos, velocity, F - 1)
-            return
-        lo, hi = max(release + int(FLIGHT_MIN_S * sv.fps), catch - 3), min(catch + 3, F - 1)
-        found = sv.solve_flight(release, start_pos, velocity, np.arange(lo, hi + 1),
-                                lambda c: sv.hand_ball(hand, c), lambda c: sv.vel[c, hand])
+        found = sv.final_catch(release, start_pos, velocity, hand)
         if found is None:
             sv.write_free_flight(release, start_pos, velocity, F - 1)
             return
-        catch, vz0, t1, v_xy, floor_z = found
+        catch_hand, (catch, vz0, t1, v_xy, floor_z, _) = found
         sv.write_flight(release, catch, start_pos, vz0, t1, v_xy, floor_z)
-        sol.events.append((catch, "catch", ("left", "right")[hand]))
+        sol.events.append((catch, "catch", ("left", "right")[catch_hand]))
         frames = np.arange(catch, F)
-        sv.pos[frames] = sv.hand_ball(hand, frames)
-        sv.holder[frames] = hand
+        sv.pos[frames] = sv.hand_ball(catch_hand, frames)
+        sv.holder[frames] = catch_hand
         return
     # After a hold that is not a shot: the hand that keeps the ball closest to where the hold left it.
-    keeper = sv.keeper(release)
-    if keeper is None:
+    if hand is None:
         return
     frames = np.arange(release + 1, F)
-    sv.pos[frames] = sv.hand_ball(keeper, frames)
-    sv.holder[frames] = keeper
-    sol.events.append((release + 1, "carry", ("left", "right")[keeper]))
+    sv.pos[frames] = sv.hand_ball(hand, frames)
+    sv.holder[frames] = hand
+    sol.events.append((release + 1, "carry", ("left", "right")[hand]))

@@ -73,6 +73,7 @@ class BodyPoints:
     palm_velocity: np.ndarray
     root: np.ndarray  # (F, 3) hips
     floor_plane: np.ndarray  # (a, b, c): the floor is z = a x + b y + c
+    measured_normals: bool = False  # palm normals from finger bases, not the hand-bone fallback
 
     def held_ball(self, radius: float) -> np.ndarray:
         """(F, 2, 3) centre of a ball held in each hand."""
@@ -212,9 +213,9 @@ def hand_bone_frames(wrist, toward_fingers, settings: ContactSettings):
     return wrist + settings.hand_offset * toward_fingers, _unit(normal)
 
 
-def _assemble(feet, palms, normals, root, fps: float) -> BodyPoints:
+def _assemble(feet, palms, normals, root, fps: float, measured: bool) -> BodyPoints:
     return BodyPoints(feet=feet, palms=palms, palm_normals=normals, palm_velocity=np.gradient(palms, axis=0) * fps,
-                      root=root, floor_plane=fit_floor(feet, fps))
+                      root=root, floor_plane=fit_floor(feet, fps), measured_normals=measured)
 
 
 def body_points(clip: Clip, settings: ContactSettings = ContactSettings()) -> BodyPoints:
@@ -249,7 +250,7 @@ def body_points(clip: Clip, settings: ContactSettings = ContactSettings()) -> Bo
         palms.append(palm)
         normals.append(normal)
     return _assemble(np.stack(feet, axis=1), np.stack(palms, axis=1), np.stack(normals, axis=1), g_pos[:, 4],
-                     clip.fps)
+                     clip.fps, all(fingers))
 
 
 def body_points_from_positions(positions: np.ndarray, names, parents, fps: float,
@@ -267,11 +268,12 @@ def body_points_from_positions(positions: np.ndarray, names, parents, fps: float
         raise CourtsideError(f"no {side or ''} {'/'.join(roles)} joint among the positions' names")
 
     hips = next((j for j, p in enumerate(parents) if p < 0), None)
-    feet, palms, normals = [], [], []
+    feet, palms, normals, measured = [], [], [], []
     for side in ("left", "right"):
         feet.append(positions[:, first(side, "toe", "foot")])
         hand = first(side, "hand")
         pair = finger_bases(names, parents, hand)
+        measured.append(pair is not None)
         if pair:
             palm, normal = palm_frames(positions[:, hand], positions[:, pair[0]], positions[:, pair[1]],
                                        side == "left", settings.ball_radius)
@@ -284,7 +286,7 @@ def body_points_from_positions(positions: np.ndarray, names, parents, fps: float
         palms.append(palm)
         normals.append(normal)
     return _assemble(np.stack(feet, axis=1), np.stack(palms, axis=1), np.stack(normals, axis=1),
-                     positions[:, hips], fps)
+                     positions[:, hips], fps, all(measured))
 
 
 def foot_contacts(points: BodyPoints, fps: float, settings: ContactSettings = ContactSettings()) -> np.ndarray:
