@@ -12,6 +12,7 @@ Layout of a written file (see docs/export.md):
             <take>             SkelAnimation (inside its variant), courtside:<signal> float curves
         Ball                   Xform with a translate op, visibility (inside each variant with a ball)
             Sphere             Sphere, radius 0.12 m
+        Body                   Mesh bound to the Skeleton (only with `mesh`: usd_mesh.py)
 
 Time code f is frame f of the take; timeCodesPerSecond = framesPerSecond = the takes' fps.
 """
@@ -30,7 +31,9 @@ from ..core.contacts import CONTACT_BONES
 from ..core.atomic import NO_SPACE, write_atomic_path
 from ..core.errors import CourtsideError
 from ..core.labels import LABELS
+from ..core.skinning import SkinnedMesh
 from ..core.take import Take
+from .usd_mesh import check_mesh, write_skinned_mesh
 
 USD_EXTENSIONS = (".usda", ".usdc", ".usd")
 BALL_RADIUS = 0.12  # metres: a size 7 basketball
@@ -93,8 +96,10 @@ def joint_paths(skeleton) -> list[str]:
 # ----------------------------------------------------------------------------------- the writer
 
 def write_usd(path, takes, *, up_axis: str = "Z", overwrite: bool = False, root_name: str = "Character",
-              variant_set: str = "clip") -> Path:
+              variant_set: str = "clip", mesh: SkinnedMesh | None = None) -> Path:
     """Write `takes` (one skeleton) to a .usda / .usdc / .usd file, atomically; returns the path.
+    `mesh` (weighted to the takes' skeleton, in its rest frame: the mannequin or a user's mesh) is
+    bound to the Skeleton as /<root>/Body.
 
     Every problem (no takes, an empty take, two skeletons, two frame rates, an existing file, an
     unwritable folder) is a CourtsideError naming the file; a failure leaves no file behind.
@@ -104,6 +109,8 @@ def write_usd(path, takes, *, up_axis: str = "Z", overwrite: bool = False, root_
     takes = list(takes)
     up_axis = str(up_axis).upper()
     _check_request(path, takes, up_axis, overwrite)
+    if mesh is not None:
+        check_mesh(mesh, len(takes[0].skeleton), path)
     root_token = Tf.MakeValidIdentifier(root_name)
     if root_token != root_name or variant_set != Tf.MakeValidIdentifier(variant_set):
         raise CourtsideError(f"root name '{root_name}' and variant set '{variant_set}' must be USD identifiers", path)
@@ -136,6 +143,8 @@ def write_usd(path, takes, *, up_axis: str = "Z", overwrite: bool = False, root_
     skel.CreateRestTransformsAttr(Vt.Matrix4dArray.FromNumpy(rest))
     binding = UsdSkel.BindingAPI.Apply(skel.GetPrim())
     UsdGeom.Scope.Define(stage, root.GetPath().AppendChild("Animations"))
+    if mesh is not None:
+        write_skinned_mesh(stage, root.GetPath(), skel.GetPath(), mesh, joints, y_up)
 
     variants = usd_names([t.name for t in takes])
     vset = root.GetPrim().GetVariantSets().AddVariantSet(variant_set)
