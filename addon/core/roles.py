@@ -2,8 +2,9 @@
 
 Works for CMU (MotionBuilder-friendly: LeftUpLeg, LHipJoint, LThumb; ASF: lfemur, lhand), Mixamo
 (mixamorig:LeftArm), 3ds Max Biped (Bip01 L Thigh) and 3ds Max BVH (LeftHip, LeftCollar, lhand,
-LFingers), Blender (thigh.L, hand_l), keypoint sets (L_Wrist, left_wrist, L_Ankle, Pelvis) and the
-paper's 26-bone set. Roles are a plain dict of names, so users can edit them and they serialise
+LFingers), Blender (thigh.L, hand_l), Rigify (DEF- / ORG- bones: DEF-thigh.L.001, DEF-spine.004;
+FK controls: upper_arm_fk.L), the Unreal mannequin (pelvis, spine_01, thigh_l, calf_l, ball_l,
+upperarm_l), keypoint sets (L_Wrist, left_wrist, L_Ankle, Pelvis) and the paper's 26-bone set. Roles are a plain dict of names, so users can edit them and they serialise
 into the sidecar as they are.
 
 Keypoint and 3ds Max skeletons name a joint after the point it sits at: `L_Hip` / `LeftShoulder`
@@ -24,7 +25,7 @@ REQUIRED_ROLES = ("hips", "head", "left_hand", "right_hand", "left_foot", "right
 # Base names (side token removed, lower case, separators removed) -> limb role.
 _LIMB_PATTERNS = [
     ("finger", r"(fingers?|thumb|index|middle|ring|pinky|little|hand(index|thumb|middle|ring|pinky))(base)?\d*"),
-    ("toe", r"(toebase|(big|small)?toes?|toe_?end|ball(of)?foot|footindex)\d*"),
+    ("toe", r"(toebase|(big|small)?toes?|toe_?end|ball(of)?foot|ball|footindex)\d*"),
     ("upper_leg", r"(upleg|upperleg|thigh|femur)\d*"),
     ("lower_leg", r"(leg|lowerleg|calf|shin|knee|tibia)\d*"),
     ("foot", r"(foot|ankle)\d*"),
@@ -40,7 +41,16 @@ _CENTER_PATTERNS = [
     ("neck", r"(lower|upper)?neck\d*"),
     ("spine", r"(spine|chest|upperchest|lowerback|upperback|abdomen|torso|back|thorax)\d*"),
 ]
-BALL_NAMES = re.compile(r"^(basket)?ball\d*$")
+BALL_NAMES = re.compile(r"^(basket)?ball\d*$")  # a centre joint: Unreal's ball_l is a toe
+# Rigify's human metarig names its torso one chain: spine (the hips), .001-.003, .004-.005 (neck), .006 (head).
+_RIGIFY_SPINE = re.compile(r"^(?:DEF|ORG)-spine(?:\.(\d{3}))?$")
+_RIGIFY_SPINE_ROLES = ("hips", "spine", "spine", "spine", "neck", "neck", "head")
+# Rig machinery that is not a body part: Rigify mechanism / widget / tweak bones, IK and pole controls.
+_NOT_A_BODY_PART = re.compile(r"^(MCH|VIS|WGT)[-_]|^(tweak|ik)_|"
+                              r"_(ik|tweak|parent|target|pole|socket|twist|master)(?=[._\d]|$)", re.IGNORECASE)
+# Rigify deform / original copies and FK controls are named after the bone they move.
+_RIGIFY_PREFIX = re.compile(r"^(DEF|ORG)-")
+_FK_SUFFIX = re.compile(r"_fk(?=[._\-]|$)")
 # Body words that a bare lower-case side letter may precede (ASF / 3ds Max BVH: lhand, rfemur, lhipjoint).
 _PREFIXED_WORDS = ("hipjoint|hip|femur|upleg|thigh|knee|tibia|leg|shin|calf|ankle|foot|toes?|clavicle|collar|shoulder|"
                    "humerus|uparm|arm|elbow|radius|forearm|wrist|hand|fingers?|thumb|index|middle|ring|pinky")
@@ -52,7 +62,7 @@ _SIDE_RULES = [
     (re.compile(r"(LEFT|RIGHT)"), "LEFT", "RIGHT"),
     (re.compile(r"(?<=[ _.\-:])([LR])(?=[ _.\-])"), "L", "R"),  # Bip01 L Thigh, l_hand style
     (re.compile(r"(?<=[ _.\-:])([lr])(?=[ _.\-])"), "l", "r"),
-    (re.compile(r"[._\-]([LR])$"), "L", "R"),  # thigh.L, hand_R
+    (re.compile(r"[._\-]([LR])(?=(\.\d{3})?$)"), "L", "R"),  # thigh.L, hand_R, Rigify segments thigh.L.001
     (re.compile(r"[._\-]([lr])$"), "l", "r"),  # hand_l
     (re.compile(r"^(?:[^:]*:)?([LR])(?=[A-Z_.\- ])"), "L", "R"),  # LHipJoint, LThumb, R_Hand
     (re.compile(r"^(?:[^:]*:)?([lr])(?=[_.\-])"), "l", "r"),  # l_hand
@@ -61,8 +71,8 @@ _SIDE_RULES = [
 
 
 def strip_namespace(name: str) -> str:
-    """'mixamorig:LeftArm' -> 'LeftArm', 'Bip01 L Thigh' -> 'L Thigh'."""
-    name = name.rsplit(":", 1)[-1].rsplit("|", 1)[-1]
+    """'mixamorig:LeftArm' -> 'LeftArm', 'Bip01 L Thigh' -> 'L Thigh', 'DEF-thigh.L' -> 'thigh.L'."""
+    name = _RIGIFY_PREFIX.sub("", name.rsplit(":", 1)[-1].rsplit("|", 1)[-1])
     return re.sub(r"^(Bip\d+|Bone\d*)\s+", "", name)
 
 
@@ -84,9 +94,15 @@ def _normalise(base: str) -> str:
 
 def classify(name: str) -> tuple[str | None, str | None]:
     """(side, role) for one joint name; role None when the name says nothing we know."""
+    rigify = _RIGIFY_SPINE.match(name)
+    if rigify:
+        segment = int(rigify.group(1) or 0)
+        return None, _RIGIFY_SPINE_ROLES[segment] if segment < len(_RIGIFY_SPINE_ROLES) else None
     side, base = side_of(name)
-    key = _normalise(base)
-    if BALL_NAMES.match(key):
+    if _NOT_A_BODY_PART.search(name.rsplit(":", 1)[-1]):
+        return side, None
+    key = _normalise(_FK_SUFFIX.sub("", base))
+    if side is None and BALL_NAMES.match(key):
         return None, "ball"
     if side is not None:
         for role, pattern in _LIMB_PATTERNS:
@@ -170,6 +186,14 @@ def detect_roles(skeleton: Skeleton) -> dict:
         if role in ("spine", "finger"):
             continue
         roles.setdefault(key, skeleton.names[j])
+    # Unreal's root (a ground bone above the pelvis) and Biped's pelvis (above the spine) are both
+    # hips by name: the hips are the deepest of them above both upper legs.
+    legs = [skeleton.index(roles[k]) for k in ("left_upper_leg", "right_upper_leg") if k in roles]
+    if legs:
+        above = set.intersection(*(set(_ancestors(skeleton.parents, j)) for j in legs))
+        named = [j for j in sorted(above) if kinds[j] == (None, "hips")]
+        if named:
+            roles["hips"] = skeleton.names[named[-1]]
     # The hips are the root of the body: prefer the actual root over a later "hip" match.
     body_roots = [j for j, p in enumerate(skeleton.parents) if p < 0 and kinds[j][1] != "ball"]
     if "hips" not in roles and body_roots:
@@ -192,6 +216,15 @@ def detect_roles(skeleton: Skeleton) -> dict:
     if ball:
         roles["ball"] = ball[0]
     return roles
+
+
+def _ancestors(parents, joint: int) -> list[int]:
+    """The joints above `joint`, nearest first."""
+    out, j = [], int(parents[joint])
+    while j >= 0:
+        out.append(j)
+        j = int(parents[j])
+    return out
 
 
 def missing_roles(roles: dict, required=REQUIRED_ROLES) -> list[str]:
