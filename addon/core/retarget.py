@@ -1,0 +1,287 @@
+"""Retargeting a Take onto another humanoid skeleton: world-space bone rotations relative to each rest.
+
+A Take's rotations are relative to its skeleton's rest pose (identity rest rotations, BVH
+semantics), so a joint's world rotation W_s says how far the bone has turned from its rest. The
+target bone mapped to it turns the same way after a fixed rest alignment C that turns the target's
+rest bone onto the source's: W_t = W_s C. The target's world bone direction is then the source's
+exactly, whatever the two rest poses (T-pose or A-pose); bone rolls live in the rest frames that
+`core.bonespace` applies afterwards, so they cancel too. C is the shortest arc for limb bones and
+a frame alignment (the bone and the body's left-right axis) for the hips, spine, neck and head.
+
+Chains with different bone counts (spine, neck) share the chain's rotation by rest length: the
+source chain's rotations relative to the bone above it, sampled at each target bone's end
+(`_sample_chain`): 3 source bones onto 1 give it the top one's rotation, 1 onto 3 spread it.
+Target bones the map leaves out (twist segments, fingers, a root bone) turn with their parent.
+
+Proportions: the hips' path is scaled by the leg-length ratio about the take's start on the
+floor, so the hips' height over the floor is that ratio of the source's. Then two-bone IK
+(`core.runtime.foot_ik`) pins the ankles of planted feet (the take's foot contacts) to the
+source's ankles scaled the same way, and moves a hand that holds the ball (its hand contact)
+so that the ball sits on its palm where it sat on the source's.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from . import quat
+from .ball import BALL_RADIUS_M
+from .contacts import CONTACT_BONES
+from .errors import CourtsideError
+from .retarget_map import CHAINS, MULTI_BONE_CHAINS, SIDES, BoneMap, auto_map
+from .runtime.foot_ik import apply_two_bone, rotation_between, two_bone_ik
+from .runtime.rig import HAND_OFFSET
+from .skeleton import Skeleton, forward_kinematics
+from .take import Take
+
+CONTACT_ON = 0.5  # a contact value above this is a planted foot / a hand on the ball
+MAX_LEG_RATIO = 3.0  # legs 3 times longer or shorter: different units, not a different body
+IK_TOLERANCE_M = 1e-6  # an IK goal this close to the chain's end is left alone
+LEG_PARTS = ("upper_leg", "lower_leg", "foot")
+ARM_PARTS = ("upper_arm", "forearm", "hand")
+
+
+@dataclass
+class Retargeted:
+    take: Take  # on the target skeleton
+    leg_ratio: float  # target leg length / source leg length: the scale of the root's path
+    foot_goals: np.ndarray  # (F, 2, 3) where each planted ankle was pinned (left, right); NaN: not planted
+    palm_goals: np.ndarray  # (F, 2, 3) where each palm was put to hold the ball; NaN: not holding
+    source_map: BoneMap
+    target_map: BoneMap
+
+
+class _Body:
+    """A skeleton's mapped chains as joint indices, and its rest directions."""
+
+    def __init__(self, skeleton: Skeleton, bone_map: BoneMap):
+        self.skeleton = skeleton
+        self.rest = skeleton.rest_positions()
+        self.chain = {c: [skeleton.index(b) for b in bone_map.bones(c)] for c in CHAINS}
+        self.one = {c: bones[0] for c, bones in self.chain.items() if bones and c not in MULTI_BONE_CHAINS}
+        # Each mapped bone points at the next joint along the body's chains.
+        self.next = {}
+        torso = [self.one["hips"]] + self.chain["spine"] + self.chain["neck"] + [self.one["head"]]
+        for a, b in zip(torso[1:-1], torso[2:]):
+            self.next[a] = b
+        for side in SIDES:
+            for parts in (("shoulder",) + ARM_PARTS, LEG_PARTS + ("toe",)):
+                limb = [self.one[f"{side}_{p}"] for p in parts if f"{side}_{p}" in self.one]
+                for a, b in zip(limb, limb[1:]):
+                    self.next[a] = b
+        self.up = self._unit(self.rest[self.one["head"]] - self.rest[self.one["hips"]])
+        self.lateral = self._unit(self.rest[self.one["left_upper_leg"]] - self.rest[self.one["right_upper_leg"]])
+        self.leg_length = float(np.mean([self.limb_length(side, LEG_PARTS) for side in SIDES]))
+
+    @staticmethod
+    def _unit(v):
+        n = np.linalg.norm(v)
+        if n < 1e-9:
+            raise CourtsideError("two joints of the bone map sit at the same rest position")
+        return v / n
+
+    def limb_length(self, side: str, parts) -> float:
+        j = [self.one[f"{side}_{p}"] for p in parts]
+        return float(sum(np.linalg.norm(self.rest[b] - self.rest[a]) for a, b in zip(j, j[1:])))
+
+    def aim(self, joint: int) -> np.ndarray:
+        """The rest direction of the bone at `joint`: to the next mapped joint away from it (CMU's
+        spine has bones of no length), else its first child away from it, its End Site, or on from
+        its parent."""
+        sk = self.skeleton
+        ahead = self.next.get(joint)
+        while ahead is not None:
+            if np.linalg.norm(self.rest[ahead] - self.rest[joint]) > 1e-6:
+                return self._unit(self.rest[ahead] - self.rest[joint])
+            ahead = self.next.get(ahead)
+        for child in sk.children(joint):
+            if np.linalg.norm(sk.offsets[child]) > 1e-6:
+                return self._unit(sk.offsets[child])
+        if not np.isnan(sk.tails[joint, 0]) and np.linalg.norm(sk.tails[joint]) > 1e-6:
+            return self._unit(sk.tails[joint])
+        return self._unit(sk.offsets[joint])
+
+    def chain_points(self, chain: str) -> list[int]:
+        """The chain's joints and the joint it ends at (the next chain's first, or the head)."""
+        bones = self.chain[chain]
+        after = (self.chain["neck"] + [self.one["head"]])[0] if chain == "spine" else self.one["head"]
+        return bones + [after]
+
+    def chain_anchor(self, chain: str) -> int:
+        """The joint above the chain: the hips for the spine, the top of the spine for the neck."""
+        return (self.chain["spine"] or [self.one["hips"]])[-1] if chain == "neck" else self.one["hips"]
+
+    def end_fractions(self, chain: str) -> np.ndarray:
+        """Where each chain bone ends, as a fraction of the chain's rest length."""
+        points = self.rest[self.chain_points(chain)]
+        lengths = np.linalg.norm(np.diff(points, axis=0), axis=-1)
+        return np.cumsum(lengths) / max(lengths.sum(), 1e-9)
+
+
+def _frame_alignment(u_from, v_from, u_to, v_to) -> np.ndarray:
+    """The rotation taking direction u_from onto u_to and the plane (u, v) onto (u_to, v_to)."""
+    def frame(u, v):
+        w = v - np.dot(v, u) * u
+        w = w / np.linalg.norm(w)
+        return np.stack([u, w, np.cross(u, w)], axis=-1)
+
+    return quat.from_matrix(frame(u_to, v_to) @ frame(u_from, v_from).T)
+
+
+def _sample_chain(q_knots: np.ndarray, f_knots: np.ndarray, f: float) -> np.ndarray:
+    """Chain rotations (K+1, F, 4) at fractions f_knots (K+1,) (the first: 0, identity) sampled at f.
+    The chain's end is its last bone's rotation, even after bones of no length (CMU's Spine1)."""
+    if f >= f_knots[-1] - 1e-9:
+        return q_knots[-1]
+    k = int(np.clip(np.searchsorted(f_knots, f), 1, len(f_knots) - 1))
+    t = np.clip((f - f_knots[k - 1]) / max(f_knots[k] - f_knots[k - 1], 1e-12), 0.0, 1.0)
+    return quat.slerp(q_knots[k - 1], q_knots[k], t)
+
+
+def _inherit(w: np.ndarray, mapped: np.ndarray, parents: np.ndarray, local: np.ndarray) -> None:
+    """Unmapped joints keep their local rotation `local` (J or F, J, 4) under their parent, in place."""
+    for j, p in enumerate(parents):
+        if not mapped[j]:
+            w[:, j] = local[..., j, :] if p < 0 else quat.multiply(w[:, p], local[..., j, :])
+
+
+def _pose(skeleton: Skeleton, w: np.ndarray, hips: int, hips_pos: np.ndarray):
+    """Local rotations and translations, world positions of the target with world rotations `w`
+    and the hips joint at `hips_pos` (F, 3), whatever hangs above it."""
+    parents = skeleton.parents
+    par = np.where(parents < 0, 0, parents)
+    local = quat.multiply(quat.conjugate(w[:, par]), w)
+    local[:, parents < 0] = w[:, parents < 0]
+    translations = np.repeat(skeleton.offsets[None], len(w), axis=0)
+    p = int(parents[hips])
+    if p < 0:
+        translations[:, hips] = hips_pos
+    else:
+        _, pos = forward_kinematics(parents, local, translations)
+        translations[:, hips] = quat.rotate(quat.conjugate(w[:, p]), hips_pos - pos[:, p])
+    _, pos = forward_kinematics(parents, local, translations)
+    return quat.make_continuous(local), translations, pos
+
+
+def retarget(take: Take, target: Skeleton, target_map: BoneMap | None = None, source_map: BoneMap | None = None,
+             *, foot_ik: bool = True, hand_ik: bool = True, floor: float = 0.0) -> Retargeted:
+    """The take on `target` (maps: detected from the names unless given). Raises a CourtsideError
+    naming the missing chains when either skeleton is not a humanoid the maps cover, and one naming
+    both leg lengths when the skeletons are in different units."""
+    take.validate()
+    source_map = (source_map or auto_map(take.skeleton, "source")).check_against(take.skeleton, "the take's skeleton")
+    target_map = (target_map or auto_map(target, "target")).check_against(target, "the target")
+    src, dst = _Body(take.skeleton, source_map), _Body(target, target_map)
+    ratio = dst.leg_length / src.leg_length
+    if not 1.0 / MAX_LEG_RATIO <= ratio <= MAX_LEG_RATIO:
+        raise CourtsideError(f"the target's legs are {dst.leg_length:.4g} long against the take's "
+                             f"{src.leg_length:.4g} m: the rig is in other units (scale it to metres)")
+    w_src, p_src = take.world()
+    frames, joints = take.frames, len(target)
+    w = np.zeros((frames, joints, 4))
+    mapped = np.zeros(joints, dtype=bool)
+
+    def put(j, rotation):
+        w[:, j] = rotation
+        mapped[j] = True
+
+    for chain in CHAINS:
+        if chain in MULTI_BONE_CHAINS:
+            continue
+        s, t = src.one.get(chain), dst.one.get(chain)
+        if s is None or t is None:
+            continue
+        if chain in ("hips", "head"):
+            aims = (dst.up, src.up) if chain == "hips" else (dst.aim(t), src.aim(s))
+            align = _frame_alignment(aims[0], dst.lateral, aims[1], src.lateral)
+        else:
+            align = rotation_between(dst.aim(t), src.aim(s))
+        put(t, quat.multiply(w_src[:, s], align))
+    for chain in MULTI_BONE_CHAINS:
+        s_bones, t_bones = src.chain[chain], dst.chain[chain]
+        if len(s_bones) == len(t_bones):  # one to one, each bone aligned on its own
+            for s, t in zip(s_bones, t_bones):
+                put(t, quat.multiply(w_src[:, s], _frame_alignment(dst.aim(t), dst.lateral, src.aim(s), src.lateral)))
+            continue
+        direction = {}
+        for body in (src, dst):
+            points = body.rest[body.chain_points(chain)]
+            direction[body] = body._unit(points[-1] - points[0])
+        align = _frame_alignment(direction[dst], dst.lateral, direction[src], src.lateral)
+        anchor = w_src[:, src.chain_anchor(chain)]
+        knots = np.concatenate([np.broadcast_to(quat.identity(), (1, frames, 4)),
+                                quat.multiply(quat.conjugate(anchor)[None], w_src[:, s_bones].transpose(1, 0, 2))])
+        f_knots = np.concatenate([[0.0], src.end_fractions(chain)]) if s_bones else np.zeros(1)
+        for t, f in zip(t_bones, dst.end_fractions(chain)):
+            q = _sample_chain(knots, f_knots, f) if s_bones else quat.identity((frames,))
+            put(t, quat.multiply(anchor, quat.multiply(q, align)))
+    # Unmapped bones: the source's rotation for a bone of the same name (fingers, hip joints), else rest.
+    unmapped_local = np.broadcast_to(quat.identity(), (frames, joints, 4)).copy()
+    same = [(j, take.skeleton.index(n)) for j, n in enumerate(target.names) if n in take.skeleton.names]
+    for j, s in same:
+        unmapped_local[:, j] = take.rotations[:, s]
+    _inherit(w, mapped, target.parents, unmapped_local)
+
+    # The hips' path (and the ball's, and the pins) scaled about the take's start on the floor.
+    hips_s = src.one["hips"]
+    origin = np.array([p_src[0, hips_s, 0], p_src[0, hips_s, 1], floor])
+
+    def scaled(points, lift=0.0):
+        base = origin + np.array([0.0, 0.0, lift])
+        return base + ratio * (points - base)
+
+    hips_t = dst.one["hips"]
+    hips_pos = scaled(p_src[:, hips_s])
+    _, _, pos = _pose(target, w, hips_t, hips_pos)
+    ball = None if take.ball is None else scaled(take.ball, BALL_RADIUS_M)
+    contacts = np.zeros((frames, len(CONTACT_BONES))) if take.contacts is None else np.asarray(take.contacts)
+    right = quat.rotate(w[:, hips_t], -np.broadcast_to(dst.lateral, (frames, 3)))
+    foot_goals = np.full((frames, 2, 3), np.nan)
+    palm_goals = np.full((frames, 2, 3), np.nan)
+    changed = False
+    for k, side in enumerate(SIDES):
+        if not foot_ik:
+            break
+        planted = contacts[:, CONTACT_BONES.index(f"{side}_foot")] > CONTACT_ON
+        goal = scaled(p_src[:, src.one[f"{side}_foot"]])
+        foot_goals[planted, k] = goal[planted]
+        changed |= _reach(w, pos, [dst.one[f"{side}_{p}"] for p in LEG_PARTS], goal, planted, right)
+    if changed:
+        _inherit(w, mapped, target.parents, unmapped_local)
+        _, _, pos = _pose(target, w, hips_t, hips_pos)
+    changed = False
+    for k, side in enumerate(SIDES):
+        if not hand_ik or take.ball is None:
+            break
+        held = (contacts[:, CONTACT_BONES.index(f"{side}_hand")] > CONTACT_ON) & np.isfinite(take.ball).all(axis=1)
+        s_hand, t_hand = src.one[f"{side}_hand"], dst.one[f"{side}_hand"]
+        palm_s = p_src[:, s_hand] + HAND_OFFSET * quat.rotate(w_src[:, s_hand], src.aim(s_hand))
+        palm_t = pos[:, t_hand] + ratio * HAND_OFFSET * quat.rotate(w[:, t_hand], dst.aim(t_hand))
+        palm_goal = ball - (take.ball - palm_s)  # the ball where it sat on the source's palm
+        palm_goals[held, k] = palm_goal[held]
+        wrist_goal = palm_goal - (palm_t - pos[:, t_hand])
+        changed |= _reach(w, pos, [dst.one[f"{side}_{p}"] for p in ARM_PARTS], wrist_goal, held, right)
+    if changed:
+        _inherit(w, mapped, target.parents, unmapped_local)
+    local, translations, _ = _pose(target, w, hips_t, hips_pos)
+    out = Take(name=take.name, skeleton=target, rotations=local, translations=translations, fps=take.fps,
+               ball=ball, contacts=take.contacts, phases=take.phases, labels=take.labels).validate()
+    return Retargeted(out, ratio, foot_goals, palm_goals, source_map, target_map)
+
+
+def _reach(w, pos, chain, goal, on, bend_axis) -> bool:
+    """Two-bone IK of `chain` (upper, middle, end) putting its end on `goal` in the frames `on`;
+    world rotations `w` updated in place. Returns whether anything moved."""
+    a, b, c = chain
+    active = on & (np.linalg.norm(goal - pos[:, c], axis=-1) > IK_TOLERANCE_M)
+    if not active.any():
+        return False
+    knee, hip = two_bone_ik(pos[:, a], pos[:, b], pos[:, c], goal, bend_axis)
+    knee = np.where(active[:, None], knee, quat.identity())
+    hip = np.where(active[:, None], hip, quat.identity())
+    apply_two_bone(w, a, b, knee, hip)
+    return True
+
+
+__all__ = ["Retargeted", "retarget", "CONTACT_ON", "MAX_LEG_RATIO"]

@@ -1,0 +1,147 @@
+"""Retargeting onto other humanoids (core.retarget), against analytic cases: the source's own
+skeleton, A-pose arms and bone rolls, other chain counts, other proportions, planted feet, a held ball."""
+import numpy as np
+import pytest
+
+from addon.core import quat
+from addon.core.bonespace import pose_basis
+from addon.core.errors import CourtsideError
+from addon.core.retarget import CONTACT_ON, retarget
+from addon.core.retarget_map import auto_map
+from addon.core.skeleton import Skeleton
+
+from retarget_rigs import TARGETS, biped_rig, blender_rig, cmu_skeleton, humanoid, MIXAMO, rolled_rest, unreal_rig
+
+LIMB_BONES = [(f"{side}_{a}", f"{side}_{b}") for side in ("left", "right")
+              for a, b in (("upper_arm", "forearm"), ("forearm", "hand"), ("upper_leg", "lower_leg"),
+                           ("lower_leg", "foot"), ("foot", "toe"))]
+
+
+@pytest.fixture(scope="module")
+def showcase():
+    """Five seconds of the showcase performance from the default network: contacts and a ball."""
+    from addon.core.bundle import load_bundle
+    from addon.core.control_curves import load_control_preset
+    from addon.core.presets import shipped_folder
+    from addon.core.runtime.rig import skeleton_for_bundle
+    from addon.core.synthesis import synthesize
+
+    bundle = load_bundle(shipped_folder("models") / "default.npz")
+    return synthesize(bundle, load_control_preset("showcase"), 5.0, None, skeleton_for_bundle(bundle)).take
+
+
+def _directions(positions, bone_map, pairs):
+    return np.stack([positions[:, bone_map.chains[b][0]] - positions[:, bone_map.chains[a][0]] for a, b in pairs],
+                    axis=1)
+
+
+def _angle_deg(u, v):
+    u = u / np.linalg.norm(u, axis=-1, keepdims=True)
+    v = v / np.linalg.norm(v, axis=-1, keepdims=True)
+    return np.degrees(np.arctan2(np.linalg.norm(np.cross(u, v), axis=-1), np.sum(u * v, axis=-1)))
+
+
+def _limb_error_deg(source_take, result):
+    src_pos = source_take.world()[1]
+    dst_pos = result.take.world()[1]
+    src_map = {c: [source_take.skeleton.index(b) for b in v] for c, v in result.source_map.chains.items()}
+    dst_map = {c: [result.take.skeleton.index(b) for b in v] for c, v in result.target_map.chains.items()}
+    u = np.stack([src_pos[:, src_map[b][0]] - src_pos[:, src_map[a][0]] for a, b in LIMB_BONES], axis=1)
+    v = np.stack([dst_pos[:, dst_map[b][0]] - dst_pos[:, dst_map[a][0]] for a, b in LIMB_BONES], axis=1)
+    return _angle_deg(u, v)
+
+
+def test_own_skeleton_gives_the_source_back(showcase):
+    out = retarget(showcase, showcase.skeleton)
+    assert out.leg_ratio == pytest.approx(1.0, abs=1e-12)
+    np.testing.assert_allclose(quat.angle_between(out.take.rotations, showcase.rotations), 0.0, atol=1e-7)
+    np.testing.assert_allclose(out.take.world()[1], showcase.world()[1], atol=1e-9)
+    np.testing.assert_allclose(out.take.ball, showcase.ball, atol=1e-12)
+
+
+def test_a_pose_and_rolled_bones_give_the_source_directions(showcase):
+    """Mixamo-named, arms 45 degrees down at rest, every bone rolled: the pose keyed in the rolled
+    bones' own frames (core.bonespace, Blender's convention) and read back through Blender's matrix
+    chain points every limb bone the source's way."""
+    target = humanoid(MIXAMO, 3, 1, arm_down_deg=45.0)
+    out = retarget(showcase, target, foot_ik=False, hand_ik=False)
+    rest_rot, rest_head = rolled_rest(target), target.rest_positions()
+    basis_rot, basis_loc = pose_basis(target.parents, out.take.rotations, out.take.translations, rest_rot, rest_head)
+    # Blender: M_j = M_parent (Rest_parent^-1 Rest_j) Basis_j, armature space.
+    frames, joints = basis_rot.shape[:2]
+    m_rot, m_pos = np.empty_like(basis_rot), np.empty_like(basis_loc)
+    for j, p in enumerate(target.parents):
+        rot, pos = rest_rot[j], rest_head[j]
+        if p >= 0:
+            rot = quat.multiply(quat.conjugate(rest_rot[p]), rest_rot[j])
+            pos = quat.rotate(quat.conjugate(rest_rot[p]), rest_head[j] - rest_head[p])
+            pos = m_pos[:, p] + quat.rotate(m_rot[:, p], pos)
+            rot = quat.multiply(m_rot[:, p], rot)
+        m_pos[:, j] = pos + quat.rotate(rot, basis_loc[:, j])
+        m_rot[:, j] = quat.multiply(rot, basis_rot[:, j])
+    np.testing.assert_allclose(m_pos, out.take.world()[1], atol=1e-9)
+    src = _directions(showcase.world()[1], _index_map(showcase.skeleton, out.source_map), LIMB_BONES)
+    dst = _directions(m_pos, _index_map(target, out.target_map), LIMB_BONES)
+    assert _angle_deg(src, dst).max() < 1e-6
+
+
+def _index_map(skeleton, bone_map):
+    from addon.core.retarget_map import BoneMap
+
+    return BoneMap(bone_map.name, {c: [skeleton.index(b) for b in v] for c, v in bone_map.chains.items()})
+
+
+@pytest.mark.parametrize("rig", [biped_rig, unreal_rig, blender_rig])
+def test_other_chain_counts_keep_limbs_head_and_chest(showcase, rig):
+    """1 spine + 1 neck (collapse), 5 + 2 (spread) and 3 + 2 against the source's 3 + 2: the limbs
+    still point the source's way, and the top of the spine turns as the source's top does."""
+    target = rig()
+    out = retarget(showcase, target, foot_ik=False, hand_ik=False)
+    assert _limb_error_deg(showcase, out).max() < 1e-6
+    w_src = showcase.world()[0]
+    w_dst = out.take.world()[0]
+    top_s = showcase.skeleton.index(out.source_map.chains["spine"][-1])
+    top_t = target.index(out.target_map.chains["spine"][-1])
+    # Relative to the first frame (the rest alignment of the chains differs by a fixed rotation).
+    rel_s = quat.multiply(w_src[:, top_s], quat.conjugate(w_src[:1, top_s]))
+    rel_t = quat.multiply(w_dst[:, top_t], quat.conjugate(w_dst[:1, top_t]))
+    assert np.degrees(quat.angle_between(rel_s, rel_t)).max() < 1.0
+
+
+def test_scaled_target_hips_height_ratio_is_the_leg_ratio(showcase):
+    out = retarget(showcase, blender_rig())
+    src_legs = retarget(showcase, showcase.skeleton).leg_ratio
+    assert src_legs == pytest.approx(1.0)
+    assert out.leg_ratio == pytest.approx(1.2 * 1.1, rel=1e-6)  # a 1.2 times larger body, legs 10 % longer
+    hips_s = showcase.world()[1][:, showcase.skeleton.index("Hips")]
+    hips_t = out.take.world()[1][:, out.take.skeleton.index("hips")]
+    np.testing.assert_allclose(hips_t[:, 2] / hips_s[:, 2], out.leg_ratio, rtol=1e-9)
+
+
+@pytest.mark.parametrize("name", sorted(TARGETS))
+def test_planted_feet_and_held_ball_after_ik(showcase, name):
+    target = TARGETS[name]()
+    out = retarget(showcase, target)
+    pos = out.take.world()[1]
+    for k, side in enumerate(("left", "right")):
+        planted = showcase.contacts[:, k] > CONTACT_ON
+        assert planted.sum() > 10
+        ankle = pos[:, target.index(out.target_map.chains[f"{side}_foot"][0])]
+        assert np.linalg.norm(ankle[planted] - out.foot_goals[planted, k], axis=-1).max() < 0.02
+    held = ~np.isnan(out.palm_goals[..., 0])
+    assert held.any()
+
+
+def test_bad_targets_name_what_is_missing(showcase):
+    arms_only = Skeleton(["root", "LeftArm", "LeftForeArm", "LeftHand"], [-1, 0, 1, 2], [[0, 0, 1]] + [[0.3, 0, 0]] * 3)
+    with pytest.raises(CourtsideError, match="left_upper_leg.*left_lower_leg.*left_foot"):
+        retarget(showcase, arms_only)
+    snake = Skeleton([f"seg{i}" for i in range(6)], [-1, 0, 1, 2, 3, 4], [[0.1, 0, 0]] * 6)
+    with pytest.raises(CourtsideError, match="not a humanoid.*no bones for head, left_upper_arm"):
+        retarget(showcase, snake)
+    with pytest.raises(CourtsideError, match="other units"):
+        retarget(showcase, unreal_rig(scale=100.0))  # the mannequin in centimetres
+    partial = auto_map(unreal_rig())
+    del partial.chains["right_hand"]
+    with pytest.raises(CourtsideError, match="right_hand"):
+        retarget(showcase, unreal_rig(), target_map=partial)
