@@ -390,3 +390,22 @@ def test_command_reports_a_bad_file_with_exit_code_1(tmp_path, capfd):
     assert "truncated.bvh" in err and "Traceback" not in err + out
     assert run_command(str(tmp_path / "missing.bvh")) == 1
     assert "missing.bvh: no such file" in capfd.readouterr().err
+
+
+def test_joint_position_files_import_with_the_same_motion(tmp_path):
+    """A ballplay npz (joint world positions, a tracked ball) imports like a BVH: the armature
+    plays the positions back, and the tracked ball comes along."""
+    from addon.core.positions import read_positions
+
+    source = REPO_ROOT.parent / "shared" / "data" / "ballplay" / "run__013_018pickle_run_3.npz"
+    assert source.is_file(), f"ballplay data missing at {source}"
+    shutil.copy2(source, tmp_path / "run.npz")
+    assert import_clips("run.npz", directory=tmp_path) == {'FINISHED'}
+    (entry,) = bpy.context.scene.courtside.clips
+    clip = load_clip(tmp_path / "run.npz")
+    assert entry.frames == clip.frames and entry.fps == 60.0
+    positions = world_joint_positions(entry.armature, clip.skeleton.names, range(1, entry.frames + 1))
+    assert np.abs(positions - clip.world_positions()).max() < TOLERANCE_M
+    raw = read_positions(tmp_path / "run.npz").positions
+    offset = len(raw) - clip.frames  # a removed calibration frame, if any
+    assert np.abs(positions - raw[offset:]).max() < 1e-3

@@ -20,7 +20,7 @@ from .tpose import detect_tpose, remove_frame
 
 # What core reads (joint positions: core/positions.py); FBX goes through Blender's importer (addon/blender).
 MOCAP_EXTENSIONS = (".bvh",) + POSITION_EXTENSIONS
-BLENDER_MOCAP_EXTENSIONS = (".bvh", ".fbx")
+BLENDER_MOCAP_EXTENSIONS = MOCAP_EXTENSIONS + (".fbx",)  # FBX through Blender's own importer
 
 
 def find_mocap(paths, extensions=MOCAP_EXTENSIONS) -> list[Path]:

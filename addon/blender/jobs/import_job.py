@@ -16,7 +16,7 @@ import bpy
 from ...core.clip import Clip
 from ...core.errors import CourtsideError
 from ...core.fbx_check import check_fbx
-from ...core.library import load_clip, prepare_clip, summarize
+from ...core.library import BLENDER_MOCAP_EXTENSIONS, load_clip, prepare_clip, summarize
 from ...core.sidecar import folder_is_writable, new_sidecar, read_sidecar, sidecar_path, write_sidecar
 from ..data import anim, convert
 from ..data.library import load_from_sidecar
@@ -113,6 +113,7 @@ def import_fbx(context, path: Path) -> FbxArmature:
 class ParsedClip:
     path: Path
     clip: Clip
+    sidecar: dict | None  # read once, in phase 1
     fbx: FbxArmature | None = None  # the armature Blender's FBX importer made for it
 
 
@@ -143,7 +144,7 @@ class ImportJob:
         self._build_index = 0
         self._steps = 0
         if not self.paths:
-            raise CourtsideError("no .bvh or .fbx files to import")
+            raise CourtsideError(f"no mocap files to import ({', '.join(BLENDER_MOCAP_EXTENSIONS)})")
 
     # -- progress ----------------------------------------------------------------------------
 
@@ -221,19 +222,21 @@ class ImportJob:
 
     def _read(self, context, path: Path) -> ParsedClip:
         suffix = path.suffix.lower()
-        if suffix == ".bvh":
-            clip = load_clip(path, remove_tpose=self.remove_tpose, sidecar_folder=self.sidecar_folder)
-            return ParsedClip(path, clip)
-        if suffix == ".fbx":
-            if not path.is_file():
-                raise CourtsideError("no such file", path)
-            side_file = sidecar_path(path, self.sidecar_folder)
-            sidecar = read_sidecar(side_file)
-            fbx = import_fbx(context, path)
-            clip = prepare_clip(fbx.clip, sidecar, self.remove_tpose, side_file)
-            fbx.clip = clip
-            return ParsedClip(path, clip, fbx)
-        raise CourtsideError(f"unsupported file type '{path.suffix}' (Courtside imports .bvh and .fbx)", path)
+        if suffix not in BLENDER_MOCAP_EXTENSIONS:
+            raise CourtsideError(f"unsupported file type '{path.suffix}' (Courtside imports "
+                                 f"{', '.join(BLENDER_MOCAP_EXTENSIONS)})", path)
+        if not path.is_file():
+            raise CourtsideError("no such file", path)
+        side_file = sidecar_path(path, self.sidecar_folder)
+        sidecar = read_sidecar(side_file)
+        if suffix != ".fbx":  # BVH and joint-position files: the core readers
+            clip = load_clip(path, remove_tpose=self.remove_tpose, sidecar_folder=self.sidecar_folder,
+                             sidecar=sidecar or {})
+            return ParsedClip(path, clip, sidecar)
+        fbx = import_fbx(context, path)
+        clip = prepare_clip(fbx.clip, sidecar, self.remove_tpose, side_file)
+        fbx.clip = clip
+        return ParsedClip(path, clip, sidecar, fbx)
 
     # -- phase 2: build ----------------------------------------------------------------------
 
@@ -253,8 +256,7 @@ class ImportJob:
         entry = context.scene.courtside.clips.add()
         entry.fill_from(item.clip, obj, action)
         # Labels and contacts a sidecar already holds (an earlier analysis or the user's edits).
-        sidecar = read_sidecar(sidecar_path(item.path, self.sidecar_folder))
-        self.warnings += load_from_sidecar(entry, sidecar)
+        self.warnings += load_from_sidecar(entry, item.sidecar)
         self.entries.append(entry.name)
         self.built.append(item)
 

@@ -36,7 +36,7 @@ class COURTSIDE_OT_import_clips(bpy.types.Operator):
                                         options={'HIDDEN', 'SKIP_SAVE'})
     directory: bpy.props.StringProperty(subtype='DIR_PATH', options={'HIDDEN', 'SKIP_SAVE'})
     filepath: bpy.props.StringProperty(subtype='FILE_PATH', options={'HIDDEN', 'SKIP_SAVE'})
-    filter_glob: bpy.props.StringProperty(default="*.bvh;*.fbx", options={'HIDDEN'})
+    filter_glob: bpy.props.StringProperty(default="*.bvh;*.fbx;*.npz;*.csv;*.json", options={'HIDDEN'})
     remove_tpose: bpy.props.BoolProperty(
         name="Remove T-pose", default=True,
         description="Drop the calibration pose at the start or end of a clip when one is found")
