@@ -1,0 +1,270 @@
+"""The metric maths of the evaluation harness: small pure functions on arrays (docs/evaluation.md).
+
+Each takes plain arrays (frames first) and returns numbers or per-frame masks, so every one has an
+analytic test (tests/test_quality_metrics.py). Foot skating itself is `runtime.metrics.foot_skating`
+(the MANN / LMP measure), given each foot's own floor here.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from ..contacts import FLOOR_PERCENTILE
+from ..runtime.metrics import REACHED, SMOOTH_FRAMES, foot_skating
+
+TPOSE_ARM_DEG = 15.0  # both upper arms this close to horizontal ...
+TPOSE_MIN_S = 0.3  # ... for longer than this: a T-pose-like posture
+CROUCH_FRACTION = 0.6  # hips below this share of the standing hips height: a collapsed crouch
+REVERSAL_DROP_M = 0.02  # a mid-air low point counts when the ball fell and rose at least this much ...
+REVERSAL_WINDOW_S = 0.3  # ... within this either side of it
+STEP_MIN_SPEED = 0.3  # m/s: a change of the commanded velocity at least this large is a move step
+PLATEAU_MIN_S = 0.5  # the commanded velocity held this long before and after a step
+PLATEAU_TOLERANCE = 1e-3  # m/s per frame: commanded velocity this steady counts as held
+
+
+# -- feet ------------------------------------------------------------------------------------------
+
+def own_floors(heights: np.ndarray) -> np.ndarray:
+    """Each foot's own floor (feet,): the low percentile of its end's height, as the floor of a
+    mocap clip is found (`contacts.fit_floor`), so a toe joint that rests above the sole counts as
+    on the floor."""
+    return np.percentile(heights, FLOOR_PERCENTILE, axis=0)
+
+
+def skating(feet: np.ndarray, heights: np.ndarray, fps: float) -> float:
+    """Foot skating in m/s (the MANN / LMP measure, `runtime.metrics.foot_skating`), each foot
+    measured from its own floor. feet (F, 2, 3) world foot ends, heights (F, 2) above the floor."""
+    floors = own_floors(heights)
+    points = np.concatenate([feet[..., :2], heights[..., None]], axis=-1)
+    return float(sum(foot_skating(points[:, k:k + 1], fps, floor=floors[k]) for k in range(points.shape[1])))
+
+
+def penetration(heights: np.ndarray) -> float:
+    """Mean depth of the foot ends below the floor (m), over frames and feet."""
+    return float(np.maximum(-heights, 0.0).mean())
+
+
+def planted_float(heights: np.ndarray, planted: np.ndarray, rest_heights: np.ndarray) -> float:
+    """Mean height (m) of planted foot ends above where a planted mocap foot end rests
+    (`rest_heights` per foot); 0 where nothing is planted."""
+    above = np.maximum(heights - rest_heights, 0.0)
+    return float(above[planted].mean()) if planted.any() else 0.0
+
+
+def planted_heights(heights: np.ndarray, planted: np.ndarray) -> np.ndarray:
+    """(feet,) median height of each foot end while planted (NaN for a foot never planted)."""
+    return np.array([np.median(heights[planted[:, k], k]) if planted[:, k].any() else np.nan
+                     for k in range(heights.shape[1])])
+
+
+# -- smoothness and the skeleton -------------------------------------------------------------------
+
+def jerk(positions: np.ndarray, fps: float) -> np.ndarray:
+    """(F - 3, J) jerk magnitude (m/s^3) of joint tracks (F, J, 3): the third finite difference."""
+    return np.linalg.norm(np.diff(positions, n=3, axis=0), axis=-1) * fps ** 3
+
+
+def bone_length_variation(positions: np.ndarray, parents) -> float:
+    """The largest relative change of a bone's length over the motion: max over bones of
+    (max - min) / mean of the joint-to-parent distance (bones under 1 mm are skipped)."""
+    worst = 0.0
+    for j, p in enumerate(parents):
+        if p < 0:
+            continue
+        length = np.linalg.norm(positions[:, j] - positions[:, p], axis=-1)
+        mean = float(length.mean())
+        if mean > 1e-3:
+            worst = max(worst, float(np.ptp(length)) / mean)
+    return worst
+
+
+# -- ball and body ---------------------------------------------------------------------------------
+
+def segment_distance(points: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Distance of points (..., 3) to the segments a-b (..., 3), broadcast."""
+    ab = b - a
+    t = np.clip(np.sum((points - a) * ab, axis=-1) / np.maximum(np.sum(ab * ab, axis=-1), 1e-12), 0.0, 1.0)
+    return np.linalg.norm(points - (a + t[..., None] * ab), axis=-1)
+
+
+def inside_capsules(points: np.ndarray, a: np.ndarray, b: np.ndarray, radius) -> np.ndarray:
+    """(F,) bool: points (F, 3) inside any of the capsules a-b (F, S, 3) of `radius` (scalar or (S,))."""
+    return (segment_distance(points[:, None], a, b) < np.asarray(radius)).any(axis=1)
+
+
+def hand_gap(ball: np.ndarray, palms: np.ndarray, radius: float) -> np.ndarray:
+    """(F,) distance from the nearer palm to the ball's surface (m; 0 = touching, < 0 = inside)."""
+    return np.linalg.norm(palms - ball[:, None], axis=-1).min(axis=1) - radius
+
+
+def events(contact: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(onsets, offsets) frame indices of a bool contact track: where it switches on (a catch) and
+    the last frame before it switches off (a push / release)."""
+    c = np.asarray(contact, dtype=bool).astype(np.int8)
+    d = np.diff(c)
+    return np.flatnonzero(d == 1) + 1, np.flatnonzero(d == -1)
+
+
+def turning_points(height: np.ndarray, fps: float, lowest: bool = True) -> np.ndarray:
+    """Frames where a height track turns round (lowest: a low point; else a high point), with a
+    change of at least REVERSAL_DROP_M within REVERSAL_WINDOW_S on both sides (no jitter)."""
+    h = -np.asarray(height, dtype=float) if not lowest else np.asarray(height, dtype=float)
+    w = max(int(round(REVERSAL_WINDOW_S * fps)), 1)
+    out = []
+    for i in range(1, len(h) - 1):
+        if h[i] <= h[i - 1] and h[i] < h[i + 1] and h[max(i - w, 0):i].max() - h[i] >= REVERSAL_DROP_M \
+                and h[i + 1:i + 1 + w].max() - h[i] >= REVERSAL_DROP_M:
+            out.append(i)
+    return np.array(out, dtype=int)
+
+
+def midair_reversals(height: np.ndarray, gap: np.ndarray, fps: float, radius: float, hand_near: float) -> np.ndarray:
+    """Frames where the ball stops falling and goes back up in mid-air with no hand within
+    `hand_near` of its surface. A low point counts as mid-air when the ball's bottom (centre minus
+    `radius`) is higher than it moves in a frame either side: a floor bounce sampled at 30 Hz
+    shows its low point above the floor, but moving that fast."""
+    low = turning_points(height, fps)
+    if len(low) == 0:
+        return low
+    step = np.maximum(height[low - 1] - height[low], height[np.minimum(low + 1, len(height) - 1)] - height[low])
+    return low[(height[low] - radius > step) & (gap[low] > hand_near)]
+
+
+# -- posture checks --------------------------------------------------------------------------------
+
+def runs_longer_than(mask: np.ndarray, frames: int) -> np.ndarray:
+    """The frames of `mask` that lie in runs longer than `frames`."""
+    out = np.zeros(len(mask), dtype=bool)
+    start = None
+    for i, on in enumerate(list(mask) + [False]):
+        if on and start is None:
+            start = i
+        elif not on and start is not None:
+            if i - start > frames:
+                out[start:i] = True
+            start = None
+    return out
+
+
+def tpose_frames(upper_arms: np.ndarray, fps: float) -> np.ndarray:
+    """(F,) bool: T-pose-like frames, both upper arms (F, 2, 3) direction vectors within
+    TPOSE_ARM_DEG of horizontal for more than TPOSE_MIN_S."""
+    unit = upper_arms / np.maximum(np.linalg.norm(upper_arms, axis=-1, keepdims=True), 1e-9)
+    elevation = np.degrees(np.arcsin(np.clip(unit[..., 2], -1.0, 1.0)))
+    level = (np.abs(elevation) < TPOSE_ARM_DEG).all(axis=1)
+    return runs_longer_than(level, int(math.floor(TPOSE_MIN_S * fps)))
+
+
+def crouch_collapse(hips_height: np.ndarray, standing_hips: float, crouch_asked=None) -> np.ndarray:
+    """(F,) bool: hips below CROUCH_FRACTION of the standing hips height where no crouch is asked."""
+    low = hips_height < CROUCH_FRACTION * standing_hips
+    return low if crouch_asked is None else low & ~np.asarray(crouch_asked, dtype=bool)
+
+
+def shot_form(palms_z: np.ndarray, head_z: np.ndarray, hips_z: np.ndarray, release: int, fps: float,
+              window_s: float = 1.0) -> dict:
+    """A shot's form in the `window_s` before the release frame: how far both hands got above the
+    head (m, the best frame; > 0 = above) and how far the hips dipped below where they were at the
+    window's start (m: the knee dip)."""
+    start = max(release - int(round(window_s * fps)), 0)
+    span = slice(start, release + 1)
+    hands = float((palms_z[span].min(axis=1) - head_z[span]).max())
+    dip = float(hips_z[start] - hips_z[span].min())
+    return {"hands_above_head_m": hands, "knee_dip_m": dip}
+
+
+# -- control following -----------------------------------------------------------------------------
+
+def smooth_velocity(positions: np.ndarray, fps: float, frames: int = SMOOTH_FRAMES) -> np.ndarray:
+    """(F, 2) floor-plane velocity of a track (F, 2+), central differences and a centred moving
+    average of `frames` (the smoothing `runtime.metrics.responsiveness` uses)."""
+    v = np.gradient(positions[:, :2], axis=0) * fps
+    if frames <= 1 or len(v) < frames:
+        return v
+    kernel = np.ones(frames) / frames
+    pad = np.pad(v, ((frames // 2, frames - 1 - frames // 2), (0, 0)), mode="edge")
+    return np.stack([np.convolve(pad[:, k], kernel, mode="valid") for k in range(2)], axis=-1)
+
+
+def wrap_angle(a):
+    return (np.asarray(a) + np.pi) % (2 * np.pi) - np.pi
+
+
+def rmse(error: np.ndarray) -> float:
+    """Root mean square of an error (F,) or of error vectors' lengths (F, D)."""
+    e = np.asarray(error, dtype=float)
+    squared = e ** 2 if e.ndim == 1 else np.sum(e ** 2, axis=-1)
+    return float(np.sqrt(squared.mean())) if e.size else 0.0
+
+
+def plateaus(velocity: np.ndarray, fps: float) -> list[tuple[int, int]]:
+    """[start, end) frame runs where a commanded velocity (F, 2) is held for PLATEAU_MIN_S."""
+    steady = np.r_[True, np.linalg.norm(np.diff(velocity, axis=0), axis=-1) < PLATEAU_TOLERANCE]
+    runs, start = [], None
+    for i, on in enumerate(list(steady) + [False]):
+        if on and start is None:
+            start = i
+        elif not on and start is not None:
+            if i - start >= PLATEAU_MIN_S * fps:
+                runs.append((start, i))
+            start = None
+    return runs
+
+
+def first_reach(progress: np.ndarray, reached: float = REACHED):
+    """Index of the first value >= reached, or None."""
+    hits = np.flatnonzero(progress >= reached)
+    return None if len(hits) == 0 else int(hits[0])
+
+
+def step_responses(commanded: np.ndarray, realised: np.ndarray, fps: float) -> list[dict]:
+    """The move steps of a commanded velocity (F, 2): between two held plateaus that differ by at
+    least STEP_MIN_SPEED. For each, `t90` is how much later than the command the realised velocity
+    (F, 2) gets 90 % of the way from the old to the new command (s; None: never in the new plateau).
+    Progress is the projection on the change, so a ramped command is measured from its own 90 %."""
+    out = []
+    runs = plateaus(commanded, fps)
+    for (s0, e0), (s1, e1) in zip(runs, runs[1:]):
+        old, new = commanded[e0 - 1], commanded[s1]
+        change = new - old
+        size = float(np.linalg.norm(change))
+        if size < STEP_MIN_SPEED:
+            continue
+        span = slice(e0 - 1, e1)
+
+        def progress(v):
+            return (v[span] - old) @ change / size ** 2
+
+        cmd, real = first_reach(progress(commanded)), first_reach(progress(realised))
+        out.append({"frame": e0 - 1, "from": old.tolist(), "to": new.tolist(),
+                    "t90": None if real is None else max(real - cmd, 0) / fps,
+                    "window_s": (e1 - e0 + 1) / fps})
+    return out
+
+
+# -- across seeds and against the training poses ---------------------------------------------------
+
+def seed_diversity(tracks: list) -> float:
+    """Mean distance (m) between the same joint at the same frame of two runs, over all pairs of
+    runs (each (F, J, 3); cut to the shortest)."""
+    if len(tracks) < 2:
+        return 0.0
+    frames = min(len(t) for t in tracks)
+    total, pairs = 0.0, 0
+    for i in range(len(tracks)):
+        for k in range(i + 1, len(tracks)):
+            total += float(np.linalg.norm(tracks[i][:frames] - tracks[k][:frames], axis=-1).mean())
+            pairs += 1
+    return total / pairs
+
+
+def nearest_distances(query: np.ndarray, reference: np.ndarray, chunk: int = 2048) -> np.ndarray:
+    """(N,) Euclidean distance of each row of query (N, D) to its nearest row of reference (M, D)."""
+    ref_sq = np.sum(reference ** 2, axis=1)
+    out = np.empty(len(query))
+    for start in range(0, len(query), chunk):
+        q = query[start:start + chunk]
+        d2 = np.sum(q ** 2, axis=1)[:, None] - 2.0 * q @ reference.T + ref_sq[None]
+        out[start:start + chunk] = np.sqrt(np.maximum(d2.min(axis=1), 0.0))
+    return out

@@ -1,0 +1,57 @@
+"""`courtside evaluate` on a short run (one preset, one style, one seed, 2 s), as a user runs it: the
+report has every metric and check, with finite numbers, for each model given."""
+from __future__ import annotations
+
+import json
+import math
+import re
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+from courtside.commands.evaluate import CHECKS, ROWS
+
+REPO = Path(__file__).resolve().parents[1]
+MODEL = REPO / "presets" / "models" / "default.npz"
+# Rows without a value in this short run: a 2 s dribble has no move step (t90) and one seed of one
+# style has nothing to compare (diversity).
+UNMEASURED = {"t90_s", "diversity_cm"}
+
+
+def courtside(*args):
+    return subprocess.run([sys.executable, "-m", "courtside", *map(str, args)], cwd=REPO, capture_output=True,
+                          text=True, timeout=600)
+
+
+def test_a_short_evaluation_reports_every_metric_for_two_models(tmp_path, cmu):
+    second = tmp_path / "models" / "default.npz"  # the same bundle under another folder: a second column
+    second.parent.mkdir()
+    shutil.copy(MODEL, second)
+    out = tmp_path / "report"
+    result = courtside("evaluate", "--model", MODEL, "--model", second, "--library", cmu, "--presets", "shot",
+                       "--styles", "subtle", "--seeds", "1", "--seconds", "2", "--out", out, "--quiet")
+    assert result.returncode == 0, result.stderr + result.stdout
+    report = (out / "report.md").read_text()
+    for name in ("control.png", "quality.png", "styles.png", "results.json"):
+        assert (out / name).stat().st_size > 0
+    assert "| metric | unit | held-out mocap | default | models/default |" in report
+    for key, label, unit, _ in ROWS:
+        line = next(row for row in report.splitlines() if row.startswith(f"| {label} | {unit} |"))
+        cells = [c.strip() for c in line.strip("|").split("|")][3:]
+        assert len(cells) == 2
+        if key not in UNMEASURED:
+            assert all(math.isfinite(float(c)) for c in cells), line
+    for _, label, _ in CHECKS:
+        line = next(row for row in report.splitlines() if row.startswith(f"| {label} |"))
+        assert re.search(r"(pass|fail|n/a)", line), line
+    results = json.loads((out / "results.json").read_text())
+    assert set(results) == {"default", "models/default"}
+    runs = results["default"]["runs"]
+    assert {(r["preset"], r["style"]) for r in runs} == {("shot", "none"), ("shot", "subtle")}
+    # One bundle twice: the same numbers in both columns (synthesis is deterministic).
+    assert results["default"]["summary"] == results["models/default"]["summary"]
+    # The shot preset presses shoot at 2.3 s: in 2 s there is no shot to judge, and the check says so.
+    assert all("shot_ok" not in r for r in runs)
+    assert re.search(r"\| shot: .* \| - n/a \| - n/a \|", report)
+    assert "held-out mocap (split by clip): 06_05, 06_07" in report.lower()

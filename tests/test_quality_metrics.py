@@ -1,0 +1,144 @@
+"""The evaluation metrics (core/evaluation/metrics.py) against analytic cases."""
+import math
+
+import numpy as np
+import pytest
+
+from addon.core.evaluation import metrics
+
+FPS = 30.0
+
+
+def test_skating_of_a_planted_foot_sliding_at_a_known_speed():
+    frames, speed = 60, 0.4
+    t = np.arange(frames) / FPS
+    feet = np.zeros((frames, 2, 3))
+    feet[:, 0, 0] = speed * t  # the left foot slides on its floor; the right one stays put
+    heights = np.full((frames, 2), 0.03)  # a toe joint 3 cm above the sole: its own floor
+    assert metrics.skating(feet, heights, FPS) == pytest.approx(speed, rel=1e-9)
+    # Lifted 5 cm above its own floor (twice H = 2.5 cm) for the second half, it does not skate there.
+    heights[30:, 0] = 0.03 + 0.05
+    assert metrics.skating(feet, heights, FPS) == pytest.approx(speed * 29 / 59, rel=1e-9)
+
+
+def test_penetration_and_float():
+    heights = np.array([[-0.02, 0.0], [0.0, 0.05], [0.04, 0.0]])
+    assert metrics.penetration(heights) == pytest.approx(0.02 / 6)
+    planted = np.array([[True, False], [False, True], [True, False]])
+    rest = np.array([0.01, 0.01])
+    # planted heights -0.02, 0.05, 0.04 above a rest of 0.01: 0, 0.04, 0.03 -> mean 0.07 / 3
+    assert metrics.planted_float(heights, planted, rest) == pytest.approx(0.07 / 3)
+    assert metrics.planted_heights(heights, planted) == pytest.approx([0.01, 0.05])
+
+
+def test_jerk_of_a_cubic_track_is_six_times_its_coefficient():
+    t = np.arange(40) / FPS
+    positions = np.zeros((40, 1, 3))
+    positions[:, 0, 2] = 2.5 * t ** 3  # d3/dt3 = 15 m/s^3, exact for finite differences of a cubic
+    assert metrics.jerk(positions, FPS) == pytest.approx(np.full((37, 1), 15.0), rel=1e-6)
+
+
+def test_bone_length_variation():
+    frames = 10
+    positions = np.zeros((frames, 2, 3))
+    positions[:, 1, 0] = 1.0
+    assert metrics.bone_length_variation(positions, [-1, 0]) == 0.0
+    positions[5, 1, 0] = 1.1  # lengths 1.0 x 9 and 1.1: ptp 0.1 over a mean of 1.01
+    assert metrics.bone_length_variation(positions, [-1, 0]) == pytest.approx(0.1 / 1.01)
+
+
+def test_capsule_point_inside_and_outside():
+    a = np.array([[[0.0, 0.0, 0.0]]])
+    b = np.array([[[0.0, 0.0, 1.0]]])
+    assert metrics.segment_distance(np.array([0.3, 0.0, 0.5]), a[0, 0], b[0, 0]) == pytest.approx(0.3)
+    assert metrics.segment_distance(np.array([0.0, 0.4, 1.3]), a[0, 0], b[0, 0]) == pytest.approx(0.5)  # past the end
+    points = np.array([[0.1, 0.0, 0.5], [0.2, 0.0, 0.5], [0.0, 0.0, -0.05], [0.0, 0.0, -0.2]])
+    inside = metrics.inside_capsules(points, np.repeat(a, 4, axis=0), np.repeat(b, 4, axis=0), 0.15)
+    assert inside.tolist() == [True, False, True, False]
+
+
+def test_hand_gap_and_contact_events():
+    ball = np.array([[0.0, 0.0, 1.0]])
+    palms = np.array([[[0.5, 0.0, 1.0], [0.0, 0.3, 1.0]]])
+    assert metrics.hand_gap(ball, palms, 0.12) == pytest.approx([0.18])
+    on, off = metrics.events(np.array([0, 1, 1, 0, 0, 1, 1, 1, 0], dtype=bool))
+    assert on.tolist() == [1, 5] and off.tolist() == [2, 7]
+
+
+def test_midair_reversal_counts_a_ball_turning_in_the_air_not_a_floor_bounce():
+    t = np.arange(90) / FPS
+    # A floor bounce at 30 Hz: the sampled low point sits above the floor but the ball moves fast.
+    bounce = 0.12 + np.abs(4.0 * (t - 0.5))
+    # A ball that slows to a stop at 0.4 m and rises again: a parabola with its vertex at 1.5 s.
+    turn = 0.4 + 2.0 * (t - 1.5) ** 2
+    far = np.full(90, 0.5)
+    assert len(metrics.midair_reversals(bounce, far, FPS, 0.12, 0.15)) == 0
+    hits = metrics.midair_reversals(turn, far, FPS, 0.12, 0.15)
+    assert hits.tolist() == [45]
+    assert len(metrics.midair_reversals(turn, np.full(90, 0.05), FPS, 0.12, 0.15)) == 0  # a hand is there
+    tops = metrics.turning_points(-turn, FPS, lowest=False)
+    assert tops.tolist() == [45]
+
+
+def test_tpose_frames_need_both_arms_level_for_longer_than_the_minimum():
+    frames = 30
+    arms = np.zeros((frames, 2, 3))
+    arms[..., 2] = -1.0  # arms hanging down
+    level = np.array([1.0, 0.0, math.tan(math.radians(10.0))])  # 10 degrees above horizontal
+    arms[5:20] = level  # 15 frames = 0.5 s > 0.3 s
+    arms[22:27] = level  # 5 frames = 0.17 s: too short
+    mask = metrics.tpose_frames(arms, FPS)
+    assert np.flatnonzero(mask).tolist() == list(range(5, 20))
+    arms[10, 1] = [1.0, 0.0, math.tan(math.radians(20.0))]  # one arm 20 degrees up breaks the run
+    assert not metrics.tpose_frames(arms, FPS)[5:20].all()
+
+
+def test_crouch_collapse_and_shot_form():
+    hips = np.array([1.0, 0.7, 0.55, 0.5])
+    assert metrics.crouch_collapse(hips, 1.0).tolist() == [False, False, True, True]
+    assert metrics.crouch_collapse(hips, 1.0, [False, False, True, False]).tolist() == [False, False, False, True]
+    frames = 31
+    palms = np.full((frames, 2), 1.2)
+    palms[25:28] = 1.8
+    head = np.full(frames, 1.6)
+    hips_z = np.full(frames, 0.95)
+    hips_z[10:20] = 0.85
+    form = metrics.shot_form(palms, head, hips_z, release=30, fps=FPS)
+    assert form["hands_above_head_m"] == pytest.approx(0.2)
+    assert form["knee_dip_m"] == pytest.approx(0.1)
+
+
+def test_step_response_of_a_first_order_lag_has_the_known_time_to_90_percent():
+    tau, target = 0.2, 1.2
+    frames = 150
+    t = np.arange(frames) / FPS
+    step = 30  # the command steps from 0 to 1.2 m/s along x at 1 s
+    commanded = np.zeros((frames, 2))
+    commanded[step:, 0] = target
+    realised = np.zeros((frames, 2))
+    realised[step:, 0] = target * (1.0 - np.exp(-(t[step:] - t[step]) / tau))
+    responses = metrics.step_responses(commanded, realised, FPS)
+    assert len(responses) == 1
+    # 90 % at tau ln 10 = 0.46 s after the step, seen on the first frame at or past it.
+    expected = math.ceil(tau * math.log(10.0) * FPS) / FPS
+    # The command is at 90 % on the step's first frame (index step), measured from the frame before.
+    assert responses[0]["t90"] == pytest.approx(expected, abs=1e-9)
+
+
+def test_smooth_velocity_and_rmse():
+    t = np.arange(60) / FPS
+    track = np.stack([0.8 * t, -0.3 * t], axis=-1)
+    assert metrics.smooth_velocity(track, FPS) == pytest.approx(np.tile([0.8, -0.3], (60, 1)))
+    assert metrics.rmse(np.array([[3.0, 4.0], [0.0, 0.0]])) == pytest.approx(math.sqrt(12.5))
+    assert metrics.wrap_angle(3 * math.pi / 2) == pytest.approx(-math.pi / 2)
+
+
+def test_seed_diversity_and_nearest_distances():
+    a = np.zeros((10, 3, 3))
+    b = a + np.array([0.3, 0.4, 0.0])  # every joint 0.5 m away
+    assert metrics.seed_diversity([a, b]) == pytest.approx(0.5)
+    assert metrics.seed_diversity([a, b, a]) == pytest.approx((0.5 + 0.0 + 0.5) / 3)
+    rng = np.random.default_rng(0)
+    query, reference = rng.normal(size=(50, 6)), rng.normal(size=(80, 6))
+    brute = np.linalg.norm(query[:, None] - reference[None], axis=-1).min(axis=1)
+    assert metrics.nearest_distances(query, reference, chunk=7) == pytest.approx(brute, abs=1e-9)
