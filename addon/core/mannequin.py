@@ -28,12 +28,12 @@ BOX_FLAT, BOX_ROUND = 3, 3  # rounded-box grid points per axis: on the flat part
 JOINT_BLEND = 0.3  # fraction of a segment over which a point's weight blends into the next bone
 MIN_SEGMENT_M = 1e-3  # shorter bones (CMU's LowerBack at the hips) carry no segment of their own
 
-# Limb radius / bone length, by role (an adult's thigh 0.42 m long and 0.07 m in radius).
-LIMB_RADIUS = {"upper_leg": 0.17, "lower_leg": 0.12, "upper_arm": 0.16, "forearm": 0.17, "shoulder": 0.25}
+# Limb radius / bone length, by role (an adult's thigh 0.42 m long and 0.08 m in radius).
+LIMB_RADIUS = {"upper_leg": 0.19, "lower_leg": 0.13, "upper_arm": 0.19, "forearm": 0.21, "shoulder": 0.28}
 OTHER_BONE_RADIUS = 0.15  # a bone without a role
 # Body sizes as fractions of the standing height (a 1.75 m adult: head radius 0.11 m).
 HEAD_RADIUS = 0.062
-NECK_RADIUS = 0.03
+NECK_RADIUS = 0.034
 TORSO_DEPTH = 0.12
 TORSO_ROUNDING = 0.045
 TORSO_ABOVE_SHOULDERS = 0.02

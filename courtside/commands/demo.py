@@ -5,7 +5,8 @@ The shipped network (`presets/models/default.npz`) plays the shipped control per
 turn, a stop, a shot) in a shipped style; the motion is baked to an Action on an armature in
 Blender (NLA strip, ball object, contact / phase / label curves) and written out as
   <name>.blend               the scene with the baked character and ball
-  <name>.usda                UsdSkel (read back and validated before the command ends)
+  <name>.usda                UsdSkel with the mannequin bound to the skeleton (read back, skinned by
+                             USD and validated before the command ends)
   <name>.exr                 the bone animation texture
   <name>_contact_sheet.png   Workbench renders of the motion in a grid
 into the output folder, which is printed. Every file is written to a temporary name and renamed.
@@ -89,8 +90,13 @@ def machine_load() -> str:
 
 
 def _demo(args, bundle, curves, style, seconds: float, paths: dict) -> int:
+    import numpy as np
+
+    from addon.core.mannequin import build_mannequin
+    from addon.core.skinning import linear_blend_skinning
     from addon.core.synthesis import synthesize
     from addon.exporters.exr_texture import write_bone_texture
+    from addon.exporters.usd_mesh import read_usd_skinned_points
     from addon.exporters.usd_skel import read_usd_world_positions, validate_usd, write_usd
 
     timings = {}
@@ -119,9 +125,14 @@ def _demo(args, bundle, curves, style, seconds: float, paths: dict) -> int:
     scene.frame_start, scene.frame_end = 1, take.frames
 
     started = time.perf_counter()
-    write_usd(paths["usd"], [take], up_axis=args.up_axis, overwrite=True)
+    body = build_mannequin(take.skeleton, name="Mannequin")
+    write_usd(paths["usd"], [take], up_axis=args.up_axis, overwrite=True, mesh=body)
     readback = next(iter(read_usd_world_positions(paths["usd"]).values()))
-    usd_error_mm = float(abs(readback - take.world()[1]).max() * 1e3)
+    rotations, positions = take.world()
+    usd_error_mm = float(abs(readback - positions).max() * 1e3)
+    rest_rotations = np.tile([1.0, 0.0, 0.0, 0.0], (len(take.skeleton), 1))  # Courtside rests are unrotated
+    skinned = linear_blend_skinning(body, rest_rotations, take.skeleton.rest_positions(), rotations, positions)
+    body_error_mm = float(abs(read_usd_skinned_points(paths["usd"]) - skinned).max() * 1e3)
     usd_errors = validate_usd(paths["usd"])
     timings["usd"] = time.perf_counter() - started
 
@@ -149,7 +160,8 @@ def _demo(args, bundle, curves, style, seconds: float, paths: dict) -> int:
           f"style {style.name} (seed {style.seed}, amplitude {style.amplitude:g})")
     print(f"  synthesis {timings['synthesis']:.2f} s + bake {timings['bake']:.2f} s: {realtime:.0f}x faster than "
           f"real time{load}; {baked.keys:,} keys on '{baked.action.name}'")
-    print(f"  USD read back within {usd_error_mm:.4f} mm, {len(usd_errors)} validation errors")
+    print(f"  USD read back within {usd_error_mm:.4f} mm, {len(usd_errors)} validation errors; mannequin "
+          f"({len(body.points):,} points) skinned by USD within {body_error_mm:.4f} mm of numpy skinning")
     for message in usd_errors[:5]:
         print(f"    {message}")
     for kind, path in paths.items():

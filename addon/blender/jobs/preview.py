@@ -1,8 +1,9 @@
 """A Workbench contact sheet of a motion: a grid of rendered frames in one PNG, to look at a bake.
 
-Armatures do not render, so the character gets a body: one mesh of tapered bone shapes, each
-weighted to its bone and deformed by an Armature modifier (so it follows any Action or NLA
-strip). Each cell is rendered with an orthographic camera that follows the character's hips,
+Armatures do not render, so the character gets a body: the mannequin generated for its skeleton
+(`core.mannequin`: capsule limbs, rounded-box pelvis, torso, hands and feet, a head sphere, smooth
+weights; `data.mesh.mannequin_object`), deformed by an Armature modifier (so it follows any Action
+or NLA strip). Each cell is rendered with an orthographic camera that follows the character's hips,
 from the side, with the time and the strongest action label stamped into the cell.
 """
 from __future__ import annotations
@@ -17,57 +18,11 @@ import numpy as np
 from ...core.atomic import write_atomic_path
 from ...core.errors import CourtsideError
 from ...core.labels import LABELS
+from ..data.mesh import mannequin_object
 
-BODY_SUFFIX = " Body"
-BODY_RADIUS_M = 0.06  # half-width of a bone shape at its widest (a fifth of the way from the head)
 CAMERA_NAME = "Courtside Preview Camera"
 SHEET_VIEW_M = 2.6  # height of the world seen in one cell (orthographic scale)
 VIEW_ROTATION = (np.radians(72.0), 0.0, np.radians(-35.0))  # camera Euler XYZ: a 3/4 view from the front left, above
-
-
-def _bone_shape(head: np.ndarray, tail: np.ndarray, radius: float) -> np.ndarray:
-    """The 6 vertices of an octahedral bone (Blender's own bone display shape) from head to tail."""
-    axis = tail - head
-    length = float(np.linalg.norm(axis))
-    direction = axis / length if length > 1e-9 else np.array([0.0, 0.0, 1.0])
-    helper = np.array([1.0, 0.0, 0.0]) if abs(direction[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
-    u = np.cross(direction, helper)
-    u /= np.linalg.norm(u)
-    v = np.cross(direction, u)
-    r = min(radius, 0.25 * max(length, 1e-3))
-    waist = head + 0.2 * axis
-    return np.array([head, waist + r * u, waist + r * v, waist - r * u, waist - r * v, tail])
-
-
-_OCTAHEDRON_FACES = [(0, 2, 1), (0, 3, 2), (0, 4, 3), (0, 1, 4), (5, 1, 2), (5, 2, 3), (5, 3, 4), (5, 4, 1)]
-
-
-def ensure_body(armature, color=(0.18, 0.42, 0.85, 1.0)):
-    """The armature's body mesh "<armature> Body" (made once, reused): one octahedron per bone."""
-    name = armature.name + BODY_SUFFIX
-    body = bpy.data.objects.get(name)
-    if body is not None and body.type == 'MESH' and body.parent is armature:
-        return body
-    bones = armature.data.bones
-    vertices, faces, groups = [], [], []
-    for bone in bones:
-        base = len(vertices)
-        vertices.extend(_bone_shape(np.array(bone.head_local), np.array(bone.tail_local), BODY_RADIUS_M))
-        faces.extend(tuple(base + i for i in face) for face in _OCTAHEDRON_FACES)
-        groups.append((bone.name, list(range(base, base + 6))))
-    mesh = bpy.data.meshes.new(name)
-    mesh.from_pydata([tuple(v) for v in vertices], [], faces)
-    mesh.update()
-    body = bpy.data.objects.new(name, mesh)
-    for collection in armature.users_collection:
-        collection.objects.link(body)
-    body.parent = armature
-    body.color = color
-    for bone_name, indices in groups:
-        body.vertex_groups.new(name=bone_name).add(indices, 1.0, 'REPLACE')
-    modifier = body.modifiers.new("Armature", 'ARMATURE')
-    modifier.object = armature
-    return body
 
 
 def _camera(scene):
@@ -146,7 +101,7 @@ def render_contact_sheet(scene, armature, path, frames, *, fps: float, first_fra
     frames = [int(f) for f in frames]
     if not frames:
         raise CourtsideError("no frames to render for the contact sheet", path)
-    ensure_body(armature)
+    mannequin_object(armature)
     _floor(scene)
     ball = armature.get("courtside_ball")
     if ball is not None:
@@ -212,4 +167,4 @@ def _save_png(pixels: np.ndarray, path: Path) -> None:
         bpy.data.images.remove(image)
 
 
-__all__ = ["ensure_body", "render_contact_sheet"]
+__all__ = ["render_contact_sheet"]

@@ -1,5 +1,6 @@
 """Export: `courtside.export_usd` / `courtside.export_exr` write the baked takes of the active armature
-(`data.takes`) to UsdSkel (`addon.exporters.usd_skel.write_usd`) or an EXR bone texture
+(`data.takes`) to UsdSkel (`addon.exporters.usd_skel.write_usd`, with a skinned body: the
+mannequin, the armature's own meshes or none) or an EXR bone texture
 (`exr_texture.write_bone_texture`); `export_usd` can instead run Blender's own USD exporter for the
 whole scene.
 """
@@ -12,9 +13,11 @@ from bpy_extras.io_utils import ExportHelper
 
 from ...core.atomic import write_atomic_path
 from ...core.errors import CourtsideError
+from ...core.mannequin import build_mannequin
 from ...core.retime import common_rate
 from ..data import takes
 from ..data.control_rig import scene_fps
+from ..data.mesh import armature_meshes
 from ..data.takes import ALL_TAKES
 from .bake_ops import active_armature
 from .reporting import reports_errors
@@ -103,6 +106,12 @@ class COURTSIDE_OT_export_usd(_Export, bpy.types.Operator):
     up_axis: bpy.props.EnumProperty(name="Up Axis", default='Z', items=[
         ('Z', "Z Up", "Blender's axes"), ('Y', "Y Up", "Game engines' axes (-90 degrees about X)")])
     overwrite: bpy.props.BoolProperty(name="Overwrite", description="Replace the file when it exists")
+    mesh: bpy.props.EnumProperty(
+        name="Mesh", default='MANNEQUIN', description="The skinned body bound to the skeleton (/Character/Body)",
+        items=[('MANNEQUIN', "Mannequin", "A capsule body generated for the skeleton, as in the contact sheet"),
+               ('ARMATURE', "Armature's Meshes", "The meshes the armature deforms (Armature modifier), with "
+                                                 "their vertex-group weights (4 strongest per vertex)"),
+               ('NONE', "None", "The skeleton and its animation only")])
     # One USD stage has one time-code rate: a baked CMU clip (120 fps) beside live and synthesis takes
     # (30 fps) is resampled here instead of refused.
     rate: bpy.props.EnumProperty(
@@ -129,10 +138,15 @@ class COURTSIDE_OT_export_usd(_Export, bpy.types.Operator):
         from ...exporters.usd_skel import write_usd  # noqa: PLC0415 - loads pxr only when exporting
         chosen = takes.takes_to_export(context.scene, active_armature(context), self.take)
         chosen, resampled = common_rate(chosen, scene_fps(context.scene), mode=self.rate.lower())
-        write_usd(path, chosen, up_axis=self.up_axis, overwrite=self.overwrite)
+        skeleton = chosen[0].skeleton
+        body = {'MANNEQUIN': lambda: build_mannequin(skeleton),
+                'ARMATURE': lambda: armature_meshes(active_armature(context), skeleton.names),
+                'NONE': lambda: None}[self.mesh]()
+        write_usd(path, chosen, up_axis=self.up_axis, overwrite=self.overwrite, mesh=body)
         done = "; ".join(resampled)
+        with_body = f", body '{body.name}' ({len(body.points):,} points)" if body is not None else ""
         self.report({'INFO'}, f"Exported {len(chosen)} take(s) ({', '.join(t.name for t in chosen)}) at "
-                              f"{chosen[0].fps:g} fps to {path}" + (f" ({done})" if done else ""))
+                              f"{chosen[0].fps:g} fps{with_body} to {path}" + (f" ({done})" if done else ""))
         return {'FINISHED'}
 
 
