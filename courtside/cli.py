@@ -11,7 +11,7 @@ import importlib
 import sys
 
 # Order is the order shown in --help.
-COMMANDS = ("demo", "inspect", "import_library", "analyze", "train", "synthesize", "evaluate", "bake", "build_extension")
+COMMANDS = ("demo", "inspect", "import_library", "analyze", "train", "synthesize", "evaluate", "bake", "retarget", "build_extension")
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -1,0 +1,219 @@
+"""`courtside retarget --take FILE.bvh|FILE.usd --target RIG.bvh|RIG.blend|RIG.fbx --out FILE.bvh|FILE.usda`.
+
+The take is read in core (a BVH: its ball joint is the ball, contacts measured from the motion; a
+Courtside USD export: the SkelAnimation, its `courtside:` contact curves and the ball), the target
+rig's rest skeleton from a BVH in core or from an armature in a .blend / .fbx through the bpy
+module. `core.retarget` moves the take onto it; the result is written as BVH (the ball as the
+position-only `Ball` root, like `courtside synthesize`) or UsdSkel. A rig that is not a humanoid,
+a bone map that leaves required chains empty, or a rig in other units is an error naming what is
+missing, and nothing is written.
+"""
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from addon.core import quat
+from addon.core.bvh import read_bvh
+from addon.core.clip import clip_from_bvh
+from addon.core.contacts import CONTACT_BONES, ContactSettings, ball_contacts, body_points, foot_contacts
+from addon.core.errors import CourtsideError
+from addon.core.library import load_clip, prepare_clip
+from addon.core.retarget import retarget
+from addon.core.retarget_map import read_bone_map
+from addon.core.skeleton import Skeleton
+from addon.core.take import Take
+
+from .synthesize import write_motion_bvh
+
+NAME = "retarget"
+HELP = "Move a take (BVH or Courtside USD) onto another humanoid rig (BVH, .blend or .fbx armature)"
+TAKE_SUFFIXES = (".bvh", ".usd", ".usda", ".usdc")
+TARGET_SUFFIXES = (".bvh", ".blend", ".fbx")
+OUT_SUFFIXES = (".bvh", ".usd", ".usda", ".usdc")
+
+
+def add_arguments(parser):
+    parser.add_argument("--take", required=True, metavar="FILE", help="the take: a .bvh or a Courtside .usd export")
+    parser.add_argument("--target", required=True, metavar="RIG", help="the rig: a .bvh, or a .blend / .fbx armature")
+    parser.add_argument("--out", required=True, metavar="FILE", help="where to write: .bvh or .usda / .usdc")
+    parser.add_argument("--armature", metavar="NAME", help="the armature object in a .blend / .fbx with several")
+    parser.add_argument("--map", metavar="PRESET.json", help="a bone map preset for the target (default: automatic)")
+    parser.add_argument("--variant", metavar="NAME", help="the take's variant in a USD file with several")
+    parser.add_argument("--no-ik", action="store_true", help="no foot or hand IK after the rotation transfer")
+    parser.add_argument("--overwrite", action="store_true", help="replace an existing output file")
+    parser.add_argument("--quiet", action="store_true", help="print nothing but errors")
+
+
+def _fail(message: str, code: int = 1) -> int:
+    print(f"courtside retarget: {message}", file=sys.stderr)
+    return code
+
+
+def run(args) -> int:
+    from ..blender_session import leave
+
+    return leave(_run(args))  # (leave: Blender's exit handler, once a .blend / .fbx rig started it)
+
+
+def _run(args) -> int:
+    take_path, target_path, out = Path(args.take), Path(args.target), Path(args.out)
+    for path, suffixes, what in ((take_path, TAKE_SUFFIXES, "--take"), (target_path, TARGET_SUFFIXES, "--target"),
+                                 (out, OUT_SUFFIXES, "--out")):
+        if path.suffix.lower() not in suffixes:
+            return _fail(f"{what} must be one of {', '.join(suffixes)}: {path}", 2)
+    if out.exists() and not args.overwrite:
+        return _fail(f"{out} exists (--overwrite to replace it)", 2)
+    try:
+        take = read_take(take_path, args.variant)
+        target = read_target(target_path, args.armature)
+        bone_map = read_bone_map(args.map) if args.map else None
+        result = retarget(take, target, bone_map, foot_ik=not args.no_ik, hand_ik=not args.no_ik)
+        if out.suffix.lower() == ".bvh":
+            write_motion_bvh(out, target, result.take.rotations, _root_motion(result.take), result.take.ball,
+                             result.take.fps)
+        else:
+            from addon.exporters.usd_skel import write_usd
+
+            write_usd(out, [result.take], overwrite=args.overwrite)
+    except CourtsideError as exc:
+        return _fail(str(exc))
+    if not args.quiet:
+        print(f"{out}: {result.take.frames} frames on {len(target)} joints ({target_path.name}), "
+              f"leg ratio {result.leg_ratio:.3f}")
+        planted = np.isfinite(result.foot_goals[..., 0]).sum()
+        held = np.isfinite(result.palm_goals[..., 0]).sum()
+        print(f"  {planted} planted foot frames pinned, {held} hand frames holding the ball")
+    return 0
+
+
+def _root_motion(take: Take) -> np.ndarray:
+    """The root's translation (F, 3) for a BVH, which moves only roots: hips that move under a
+    still root bone (Unreal's `root`) hand their motion to it, the world pose unchanged."""
+    parents = take.skeleton.parents
+    root = int(np.flatnonzero(parents < 0)[0])
+    moved = np.flatnonzero(np.abs(take.translations - take.skeleton.offsets).max(axis=(0, 2)) > 1e-9)
+    moved = [int(j) for j in moved if parents[j] >= 0]
+    if not moved:
+        return take.translations[:, root]
+    if len(moved) > 1 or parents[moved[0]] != root:
+        raise CourtsideError("a BVH moves only its root: write this take as USD instead")
+    hips = moved[0]
+    shift = quat.rotate(take.rotations[:, root], take.translations[:, hips] - take.skeleton.offsets[hips])
+    return take.translations[:, root] + shift
+
+
+# -- reading ------------------------------------------------------------------------------------------
+
+def read_take(path: Path, variant: str | None = None) -> Take:
+    if path.suffix.lower() == ".bvh":
+        return _bvh_take(path)
+    return _usd_take(path, variant)
+
+
+def _bvh_take(path: Path) -> Take:
+    """A BVH as a take: its ball joint (if any) is the ball, the contacts are measured on the motion."""
+    clip = load_clip(path)
+    settings = ContactSettings()
+    points = body_points(clip, settings)
+    contacts = np.zeros((clip.frames, len(CONTACT_BONES)))
+    contacts[:, :2] = foot_contacts(points, clip.fps, settings)
+    if clip.ball is not None and np.isfinite(clip.ball).all():
+        contacts[:, 2:] = ball_contacts(points, clip.ball, settings, path)
+    return Take(name=path.stem, skeleton=clip.skeleton, rotations=clip.rotations, translations=clip.translations,
+                fps=clip.fps, ball=clip.ball, contacts=contacts).validate()
+
+
+def _usd_take(path: Path, variant: str | None) -> Take:
+    """A Courtside UsdSkel export as a take: joints, rest, animation, contact curves and the ball."""
+    from pxr import Usd, UsdGeom, UsdSkel
+
+    stage = Usd.Stage.Open(str(path)) if path.is_file() else None
+    if stage is None:
+        raise CourtsideError("USD cannot open the file", path)
+    prim = stage.GetDefaultPrim()
+    if not prim or not prim.IsA(UsdSkel.Root):
+        raise CourtsideError("the file's default prim is not a SkelRoot (not a Courtside export?)", path)
+    sets = prim.GetVariantSets()
+    if sets.HasVariantSet("clip"):
+        names = sets.GetVariantSet("clip").GetVariantNames()
+        if variant is None and len(names) > 1:
+            raise CourtsideError(f"the file holds several takes; pick one with --variant ({', '.join(names)})", path)
+        if variant is not None and variant not in names:
+            raise CourtsideError(f"no take '{variant}' (has: {', '.join(names)})", path)
+        stage.SetEditTarget(stage.GetSessionLayer())
+        sets.GetVariantSet("clip").SetVariantSelection(variant or names[0])
+    if UsdGeom.GetStageUpAxis(stage) != UsdGeom.Tokens.z:
+        raise CourtsideError("only Z-up Courtside exports are read (export with --up-axis Z)", path)
+    skel_prim = next((p for p in Usd.PrimRange(prim) if p.IsA(UsdSkel.Skeleton)), None)
+    anim_prim = next((p for p in Usd.PrimRange(prim) if p.IsA(UsdSkel.Animation)), None)
+    if skel_prim is None or anim_prim is None:
+        raise CourtsideError("the SkelRoot holds no Skeleton with an animation", path)
+    skel, anim = UsdSkel.Skeleton(skel_prim), UsdSkel.Animation(anim_prim)
+    joints = list(skel.GetJointsAttr().Get())
+    names_attr = skel_prim.GetAttribute("courtside:jointNames")
+    names = list(names_attr.Get()) if names_attr and names_attr.HasValue() else [j.rsplit("/", 1)[-1] for j in joints]
+    parents = [joints.index(j.rsplit("/", 1)[0]) if "/" in j else -1 for j in joints]
+    rest = np.array(skel.GetRestTransformsAttr().Get())  # (J, 4, 4), row vectors
+    skeleton = Skeleton(names, parents, rest[:, 3, :3])
+    times = anim.GetRotationsAttr().GetTimeSamples()
+    rot = np.array([np.array(anim.GetRotationsAttr().Get(t)) for t in times], dtype=np.float64)[..., [3, 0, 1, 2]]
+    trans = np.array([np.array(anim.GetTranslationsAttr().Get(t)) for t in times], dtype=np.float64)
+    fps = float(anim_prim.GetCustomDataByKey("courtside:fps") or stage.GetTimeCodesPerSecond())
+    contacts = None
+    curves = [anim_prim.GetAttribute(f"courtside:contact_{bone}") for bone in CONTACT_BONES]
+    if all(c and c.HasValue() for c in curves):
+        contacts = np.array([[c.Get(t) for c in curves] for t in times], dtype=np.float64)
+    ball = None
+    ball_prim = next((p for p in Usd.PrimRange(prim) if p.GetName() == "Ball" and p.IsA(UsdGeom.Xform)), None)
+    if ball_prim is not None:
+        xform, cache = UsdGeom.Xformable(ball_prim), UsdGeom.XformCache()
+        ball = []
+        for t in times:
+            cache.SetTime(t)
+            seen = UsdGeom.Imageable(ball_prim).ComputeVisibility(t) != UsdGeom.Tokens.invisible
+            ball.append(np.array(cache.GetLocalToWorldTransform(xform.GetPrim()))[3, :3] if seen else [np.nan] * 3)
+        ball = np.array(ball, dtype=np.float64)
+    return Take(name=path.stem, skeleton=skeleton, rotations=quat.normalize(rot), translations=trans, fps=fps,
+                ball=ball, contacts=contacts).validate()
+
+
+def read_target(path: Path, armature: str | None = None) -> Skeleton:
+    if path.suffix.lower() == ".bvh":
+        # In metres whatever the file's unit; a ball joint (a take used as the rig) is not the body.
+        return prepare_clip(clip_from_bvh(read_bvh(path)), remove_tpose=False).skeleton
+    return _armature_skeleton(path, armature)
+
+
+def _armature_skeleton(path: Path, armature: str | None) -> Skeleton:
+    """The rest Skeleton of an armature in a .blend or .fbx (Blender's own reader)."""
+    if not path.is_file():
+        raise CourtsideError("no such file", path)
+    from ..blender_session import quiet, report_text
+
+    import bpy
+
+    from addon.blender.data.armature import armature_skeleton, bone_order
+
+    try:
+        with quiet():
+            if path.suffix.lower() == ".blend":
+                bpy.ops.wm.open_mainfile(filepath=str(path), load_ui=False)
+            else:
+                bpy.ops.wm.read_factory_settings(use_empty=True)
+                bpy.ops.import_scene.fbx(filepath=str(path))
+    except RuntimeError as exc:
+        raise CourtsideError(f"Blender cannot read the file ({report_text(exc)})", path) from None
+    rigs = [o for o in bpy.data.objects if o.type == "ARMATURE"]
+    if armature is not None:
+        rigs = [o for o in rigs if o.name == armature]
+        if not rigs:
+            raise CourtsideError(f"no armature named '{armature}'", path)
+    if len(rigs) != 1:
+        found = ", ".join(o.name for o in rigs) or "none"
+        raise CourtsideError(f"pick the armature with --armature (armatures: {found})", path)
+    bones = rigs[0].data.bones
+    names = [bones[i].name for i in bone_order(bones)]
+    return armature_skeleton(rigs[0], names)
