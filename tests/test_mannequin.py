@@ -169,3 +169,44 @@ def test_strongest_influences_keep_the_largest_and_renormalise():
     assert idx[1, 0] == 2 and w[1].tolist() == [1.0, 0.0, 0.0, 0.0]  # no weight: all on the first
     with pytest.raises(ValueError):
         SkinnedMesh("bad", np.zeros((2, 3)), [3], [0, 1, 1], np.zeros((2, 4)), np.zeros((2, 3)))
+
+
+def mixamo_a_pose() -> Skeleton:
+    """A Mixamo-named rig in metres, arms 45 degrees down (A-pose), three spine bones."""
+    down = np.array([np.cos(np.radians(45.0)), 0.0, -np.sin(np.radians(45.0))])
+    joints = [("Hips", None, [0, 0, 1.0]), ("Spine", "Hips", [0, 0, 0.1]), ("Spine1", "Spine", [0, 0, 0.12]),
+              ("Spine2", "Spine1", [0, 0, 0.12]), ("Neck", "Spine2", [0, 0, 0.15]), ("Head", "Neck", [0, 0, 0.1])]
+    for side, x in (("Left", 1.0), ("Right", -1.0)):
+        arm = down * [x, 1, 1]
+        joints += [(f"{side}Shoulder", "Spine2", [0.05 * x, 0, 0.1]), (f"{side}Arm", f"{side}Shoulder", [0.13 * x, 0, 0]),
+                   (f"{side}ForeArm", f"{side}Arm", 0.28 * arm), (f"{side}Hand", f"{side}ForeArm", 0.25 * arm),
+                   (f"{side}HandIndex1", f"{side}Hand", 0.09 * arm),
+                   (f"{side}UpLeg", "Hips", [0.09 * x, 0, -0.06]), (f"{side}Leg", f"{side}UpLeg", [0, 0, -0.44]),
+                   (f"{side}Foot", f"{side}Leg", [0, 0, -0.42]), (f"{side}ToeBase", f"{side}Foot", [0, -0.13, -0.06])]
+    names = [f"mixamorig:{n}" for n, _, _ in joints]
+    parents = [-1 if p is None else names.index(f"mixamorig:{p}") for _, p, _ in joints]
+    tails = np.full((len(joints), 3), np.nan)
+    tails[names.index("mixamorig:Head")] = [0, 0, 0.2]
+    for side in ("Left", "Right"):
+        tails[names.index(f"mixamorig:{side}ToeBase")] = [0, -0.07, 0]
+    return Skeleton(names, parents, [o for _, _, o in joints], tails)
+
+
+def test_a_mixamo_a_pose_rig_gets_the_same_parts_and_a_hand_along_its_arm():
+    skeleton = mixamo_a_pose()
+    mesh = build_mannequin(skeleton)
+    assert {"torso", "pelvis", "neck", "head", "left_hand", "right_foot", "left_clavicle"} <= set(mesh.parts)
+    assert not set(mesh.parts) & set(skeleton.names)  # no stray capsules: every bone has its part
+    np.testing.assert_allclose(mesh.joint_weights.sum(axis=1), 1.0, atol=1e-12)
+    # The torso is weighted along the three spine bones (and the hips at its bottom).
+    torso = slice(*mesh.parts["torso"])
+    owners = {skeleton.names[j] for j in np.unique(mesh.joint_indices[torso][mesh.joint_weights[torso] > 0])}
+    assert owners == {"mixamorig:Hips", "mixamorig:Spine", "mixamorig:Spine1", "mixamorig:Spine2"}
+    # The hand box points down the arm, 45 degrees below level.
+    rest = skeleton.rest_positions()
+    wrist = rest[skeleton.index("mixamorig:LeftHand")]
+    hand = mesh.points[slice(*mesh.parts["left_hand"])]
+    tip = hand[np.argmax(np.linalg.norm(hand - wrist, axis=1))] - wrist
+    assert np.degrees(np.arccos(-tip[2] / np.linalg.norm(tip[[0, 2]]))) == pytest.approx(45.0, abs=12.0)
+    # The soles stand on the rest pose's floor (the toe ends).
+    assert mesh.points[:, 2].min() == pytest.approx(rest[skeleton.index("mixamorig:LeftToeBase"), 2], abs=1e-9)
