@@ -41,7 +41,7 @@ def check_mesh(mesh: SkinnedMesh, joints: int, path) -> None:
 
 def write_skinned_mesh(stage, root_path, skeleton_path, mesh: SkinnedMesh, joints: list[str], y_up: bool):
     """Define /<root>/Body from `mesh`, bound to the Skeleton at `skeleton_path` (joint order `joints`)."""
-    from pxr import Gf, Sdf, UsdGeom, UsdSkel, Vt
+    from pxr import Gf, UsdGeom, UsdSkel, Vt
 
     points = _turn(mesh.points) if y_up else mesh.points
     points32 = np.ascontiguousarray(points, dtype=np.float32) + np.float32(0.0)  # no "-0" in .usda
