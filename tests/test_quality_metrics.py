@@ -89,6 +89,8 @@ def test_tpose_frames_need_both_arms_level_for_longer_than_the_minimum():
     arms[22:27] = level  # 5 frames = 0.17 s: too short
     mask = metrics.tpose_frames(arms, FPS)
     assert np.flatnonzero(mask).tolist() == list(range(5, 20))
+    assert metrics.arm_elevations(arms)[5] == pytest.approx([10.0, 10.0])
+    assert metrics.longest_run((metrics.arm_elevations(arms) < 15.0).all(axis=1)) == 15
     arms[10, 1] = [1.0, 0.0, math.tan(math.radians(20.0))]  # one arm 20 degrees up breaks the run
     assert not metrics.tpose_frames(arms, FPS)[5:20].all()
 

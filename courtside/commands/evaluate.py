@@ -25,7 +25,7 @@ DEFAULT_OUT = Path("courtside_evaluation")
 NONE_STYLE = "none"
 SHEET_CELLS = 8
 
-# The report's rows: (key, label, unit, format). Means over every run of a model.
+# The report's rows: (key, label, unit, format). Means over every run of a model unless they say.
 ROWS = (
     ("skating_m_s", "foot skating (each foot's own floor)", "m/s", ".3f"),
     ("skating_ratio", "foot skating / held-out mocap's", "x", ".2f"),
@@ -44,12 +44,16 @@ ROWS = (
     ("reversals_per_min", "mid-air ball reversals, no hand near", "/min", ".1f"),
     ("velocity_rmse_m_s", "velocity RMSE against the command", "m/s", ".3f"),
     ("facing_rmse_deg", "facing RMSE against the command", "deg", ".1f"),
+    ("turn_error_deg", "total turn against the commanded turn", "deg", ".0f"),
     ("t90_s", "time to 90 % of a move step (mean)", "s", ".2f"),
     ("diversity_cm", "diversity across seeds (styled runs)", "cm", ".1f"),
     ("pose_nearest_cm", "nearest training pose (joint RMS)", "cm", ".2f"),
     ("plausibility", "pose plausibility: nearest / held-out mocap's", "x", ".2f"),
     ("tpose_pct", "T-pose-like frames", "% frames", ".2f"),
+    ("arms_level_deg", "closest both upper arms came to level (worst run)", "deg", ".0f"),
+    ("arms_level_s", "longest both arms within 15 deg of level (worst)", "s", ".2f"),
     ("crouch_pct", "crouch-collapse frames", "% frames", ".2f"),
+    ("lowest_hips_ratio", "lowest hips / standing hips (worst run)", "x", ".2f"),
 )
 # The "must be measured" checks: (key in the summary, label, passes(value)).
 CHECKS = (
@@ -63,8 +67,9 @@ CHECKS = (
     ("shot_ok_min", "shot: hands above head, knee dip (every run)", lambda v: v == 1),
 )
 DETAIL = ("skating_m_s", "float_cm", "jerk_peak_ratio", "contact_gap_cm", "apex_gap_cm", "ball_in_leg_pct",
-          "midair_reversals", "velocity_rmse_m_s", "facing_rmse_deg", "t90_s", "travelled_m", "commanded_m",
-          "diversity_cm", "plausibility", "tpose_pct", "crouch_pct", "hands_above_head_cm", "knee_dip_cm")
+          "midair_reversals", "velocity_rmse_m_s", "facing_rmse_deg", "turn_error_deg", "t90_s", "travelled_m", "commanded_m",
+          "diversity_cm", "plausibility", "tpose_pct", "arms_level_deg", "crouch_pct", "lowest_hips_ratio",
+          "hands_above_head_cm", "knee_dip_cm")
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:

@@ -15,6 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from ..analysis import analyze_clip
+from ..contacts import body_points
 from ..errors import CourtsideError
 from ..features import FPS
 from ..library import find_mocap, load_clip
@@ -100,7 +101,10 @@ def load_mocap(library, bundle, held_out_names=None) -> Mocap:
             for variant in (clip, mirror_clip(clip)):
                 poses.append(_pose_rows(variant))
     reference = reference_from(held)
-    measures = _mean([{**body_measures(m, reference), **ball_measures(m)} for m in held])
+    per_clip = [{**body_measures(m, reference), **ball_measures(m)} for m in held]
+    measures = _mean(per_clip)
+    for key, pick in (("arms_level_deg", min), ("lowest_hips_ratio", min), ("arms_level_s", max)):
+        measures[key] = float(pick(row[key] for row in per_clip))  # as the runs' summary: the worst clip
     train = np.concatenate(poses) if poses else None
     nearest = float("nan")
     if train is not None and train.shape[1] == held[0].positions.shape[1] * 3:
@@ -110,11 +114,11 @@ def load_mocap(library, bundle, held_out_names=None) -> Mocap:
 
 
 def _pose_rows(clip) -> np.ndarray:
+    """A training clip's poses as `motion.pose_features` gives them, on the clip's fitted floor."""
     positions = _joint_positions(clip)
-    floor = float(np.percentile(positions[..., 2].min(axis=1), 2))
-    root = root_frames(positions, clip.skeleton.names, clip.roles, lambda p: np.full(p.shape[:-1], floor))
+    root = root_frames(positions, clip.skeleton.names, clip.roles, body_points(clip).floor_at)
     local = root.to_local(np.arange(len(positions)), positions).reshape(len(positions), -1)
-    return local / np.sqrt(positions.shape[1])  # as `motion.pose_features`
+    return local / np.sqrt(positions.shape[1])
 
 
 def _mean(rows: list) -> dict:
@@ -149,8 +153,11 @@ def control_measures(m: Motion, values: np.ndarray, settings: ControllerSettings
     steps = metrics.step_responses(velocity, realised, m.fps)
     # A step never reached counts as its whole window: a lower bound of the response time.
     t90 = [s["t90"] if s["t90"] is not None else s["window_s"] for s in steps]
-    facing_error = metrics.wrap_angle(np.unwrap(m.root.yaw) - heading)
-    return {"velocity_rmse_m_s": metrics.rmse(realised - velocity),
+    yaw = np.unwrap(m.root.yaw)
+    facing_error = metrics.wrap_angle(yaw - heading)
+    # Turned the wrong way round, the facing ends where it should but the turn is off by a full turn.
+    turn_error = math.degrees(abs((yaw[-1] - yaw[0]) - (heading[-1] - heading[0])))
+    return {"turn_error_deg": turn_error,"velocity_rmse_m_s": metrics.rmse(realised - velocity),
             "facing_rmse_deg": math.degrees(metrics.rmse(facing_error)),
             "commanded_m": float(np.linalg.norm(velocity, axis=-1).sum() / m.fps),
             "travelled_m": float(np.linalg.norm(np.diff(m.root.position[:, :2], axis=0), axis=-1).sum()),
@@ -255,7 +262,10 @@ def summary(runs: list[Run], groups: dict) -> dict:
 
     styled = [g for (_, style), g in groups.items() if style != NO_STYLE.name]
     out = dict(mean)
-    out.update({"tpose_pct_max": worst("tpose_pct"), "crouch_pct_max": worst("crouch_pct"),
+    # The margins of the posture checks: the worst run, not the mean.
+    out.update({"arms_level_deg": worst("arms_level_deg", min), "lowest_hips_ratio": worst("lowest_hips_ratio", min),
+                "arms_level_s": worst("arms_level_s"),
+                "tpose_pct_max": worst("tpose_pct"), "crouch_pct_max": worst("crouch_pct"),
                 "ball_in_leg_pct_max": worst("ball_in_leg_pct"), "midair_reversals_total": float(
                     sum(r.get("midair_reversals", 0) for r in rows)),
                 "skating_ratio_max": worst("skating_ratio"), "t90_max_s": worst("t90_max_s"),

@@ -147,12 +147,25 @@ def runs_longer_than(mask: np.ndarray, frames: int) -> np.ndarray:
     return out
 
 
+def longest_run(mask: np.ndarray) -> int:
+    """Frames in the longest run of True."""
+    best = run = 0
+    for on in mask:
+        run = run + 1 if on else 0
+        best = max(best, run)
+    return best
+
+
+def arm_elevations(upper_arms: np.ndarray) -> np.ndarray:
+    """(F, 2) how far (degrees, unsigned) each upper arm (F, 2, 3) points from horizontal."""
+    unit = upper_arms / np.maximum(np.linalg.norm(upper_arms, axis=-1, keepdims=True), 1e-9)
+    return np.abs(np.degrees(np.arcsin(np.clip(unit[..., 2], -1.0, 1.0))))
+
+
 def tpose_frames(upper_arms: np.ndarray, fps: float) -> np.ndarray:
     """(F,) bool: T-pose-like frames, both upper arms (F, 2, 3) direction vectors within
     TPOSE_ARM_DEG of horizontal for more than TPOSE_MIN_S."""
-    unit = upper_arms / np.maximum(np.linalg.norm(upper_arms, axis=-1, keepdims=True), 1e-9)
-    elevation = np.degrees(np.arcsin(np.clip(unit[..., 2], -1.0, 1.0)))
-    level = (np.abs(elevation) < TPOSE_ARM_DEG).all(axis=1)
+    level = (arm_elevations(upper_arms) < TPOSE_ARM_DEG).all(axis=1)
     return runs_longer_than(level, int(math.floor(TPOSE_MIN_S * fps)))
 
 

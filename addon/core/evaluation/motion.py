@@ -46,9 +46,9 @@ class Motion:
     dribbling: np.ndarray  # (F,) bool: the dribble label (mocap) or action value (network) is on
     ball: np.ndarray | None  # (F, 3), NaN where unknown
     ball_heights: np.ndarray | None  # (F,) above the floor
-    hips_heights: np.ndarray  # (F,) above the floor
+    hips_heights: np.ndarray  # (F,) above the lower foot end (a crouch, not a floor offset)
     root: RootFrames
-    standing_hips: float  # hips height of the rest pose above its lowest foot end
+    standing_hips: float  # hips height of the rest pose above its lower foot end
 
     @property
     def frames(self) -> int:
@@ -75,7 +75,7 @@ def _motion(name, clip: Clip, positions, points, planted, hand_contact, labels, 
                   hand_contact=hand_contact, dribbling=labels[:, LABELS.index("dribble")] >= CONTACT_ON,
                   ball=ball,
                   ball_heights=None if ball is None else np.where(known, points.height(np.nan_to_num(ball)), np.nan),
-                  hips_heights=hips[:, 2] - floor_at(hips),
+                  hips_heights=hips[:, 2] - points.feet[..., 2].min(axis=1),
                   root=root_frames(positions, clip.skeleton.names, clip.roles, floor_at),
                   standing_hips=_standing_hips(clip.skeleton, clip.roles))
 
@@ -174,7 +174,11 @@ def body_measures(m: Motion, ref: Reference | None) -> dict:
            "jerk": float(jerk.mean()), "jerk_peak": float(np.percentile(jerk, 99)),
            "bone_length_var_pct": 100 * metrics.bone_length_variation(m.positions, m.parents),
            "tpose_pct": 100 * float(metrics.tpose_frames(arms, m.fps).mean()),
-           "crouch_pct": 100 * float(metrics.crouch_collapse(m.hips_heights, m.standing_hips).mean())}
+           "arms_level_deg": float(metrics.arm_elevations(arms).max(axis=1).min()),
+           "arms_level_s": metrics.longest_run((metrics.arm_elevations(arms) < metrics.TPOSE_ARM_DEG).all(axis=1))
+           / m.fps,
+           "crouch_pct": 100 * float(metrics.crouch_collapse(m.hips_heights, m.standing_hips).mean()),
+           "lowest_hips_ratio": float(m.hips_heights.min() / m.standing_hips)}
     if ref is not None:
         out["jerk_ratio"] = out["jerk"] / ref.jerk
         out["jerk_peak_ratio"] = out["jerk_peak"] / ref.jerk_peak
