@@ -5,7 +5,7 @@
 Panels cannot be screenshotted headless, so this runs the add-on's own operators in the bpy module
 (on a copy of the CMU clip in a temporary folder, so no sidecar lands in ../shared): Import Clips,
 Analyse Clip, Bake Clip; then it renders four frames of the baked take with Workbench (the
-armature's bone-shape body, the reconstructed ball, the court floor) through the add-on's preview
+mannequin skinned to the armature, the reconstructed ball, the court floor) through the add-on's preview
 renderer, and shrinks the PNG to a palette image for the docs.
 """
 from __future__ import annotations
