@@ -130,6 +130,11 @@ def test_planted_feet_and_held_ball_after_ik(showcase, name):
         assert np.linalg.norm(ankle[planted] - out.foot_goals[planted, k], axis=-1).max() < 0.02
     held = ~np.isnan(out.palm_goals[..., 0])
     assert held.any()
+    # The ball sits where it sat on the source's palm (the IK's reach, or the ball moved onto the palm).
+    ball = np.broadcast_to(out.take.ball[:, None], out.palms.shape)
+    one_hand = held.sum(axis=1) == 1
+    on_palm = np.linalg.norm(ball - out.palms - out.ball_offsets, axis=-1)[held & one_hand[:, None]]
+    assert on_palm.max() < 0.03
 
 
 def test_bad_targets_name_what_is_missing(showcase):

@@ -17,7 +17,8 @@ Proportions: the hips' path is scaled by the leg-length ratio about the take's s
 floor, so the hips' height over the floor is that ratio of the source's. Then two-bone IK
 (`core.runtime.foot_ik`) pins the ankles of planted feet (the take's foot contacts) to the
 source's ankles scaled the same way, and moves a hand that holds the ball (its hand contact)
-so that the ball sits on its palm where it sat on the source's.
+so that the ball sits on its palm where it sat on the source's; where the arm cannot reach (other
+arm proportions), the ball moves onto the palm instead, faded in and out around the hold.
 """
 from __future__ import annotations
 
@@ -38,6 +39,7 @@ from .take import Take
 CONTACT_ON = 0.5  # a contact value above this is a planted foot / a hand on the ball
 MAX_LEG_RATIO = 3.0  # legs 3 times longer or shorter: different units, not a different body
 IK_TOLERANCE_M = 1e-6  # an IK goal this close to the chain's end is left alone
+BALL_BLEND_S = 0.2  # a held ball the hand cannot reach moves onto the palm, faded in / out over this
 LEG_PARTS = ("upper_leg", "lower_leg", "foot")
 ARM_PARTS = ("upper_arm", "forearm", "hand")
 
@@ -47,7 +49,9 @@ class Retargeted:
     take: Take  # on the target skeleton
     leg_ratio: float  # target leg length / source leg length: the scale of the root's path
     foot_goals: np.ndarray  # (F, 2, 3) where each planted ankle was pinned (left, right); NaN: not planted
-    palm_goals: np.ndarray  # (F, 2, 3) where each palm was put to hold the ball; NaN: not holding
+    palm_goals: np.ndarray  # (F, 2, 3) where the IK put each palm to hold the ball; NaN: not holding
+    ball_offsets: np.ndarray  # (F, 2, 3) the held ball's centre from the source's palm; NaN: not holding
+    palms: np.ndarray  # (F, 2, 3) the target's palm centres after the IK (the ball sits at goal + miss)
     source_map: BoneMap
     target_map: BoneMap
 
@@ -101,6 +105,11 @@ class _Body:
         if not np.isnan(sk.tails[joint, 0]) and np.linalg.norm(sk.tails[joint]) > 1e-6:
             return self._unit(sk.tails[joint])
         return self._unit(sk.offsets[joint])
+
+    def palm(self, side: str, w: np.ndarray, pos: np.ndarray, scale: float = 1.0) -> np.ndarray:
+        """(F, 3) the palm centre of a pose: HAND_OFFSET (times `scale`) along the hand bone."""
+        hand = self.one[f"{side}_hand"]
+        return pos[:, hand] + scale * HAND_OFFSET * quat.rotate(w[:, hand], self.aim(hand))
 
     def chain_points(self, chain: str) -> list[int]:
         """The chain's joints and the joint it ends at (the next chain's first, or the head)."""
@@ -239,6 +248,7 @@ def retarget(take: Take, target: Skeleton, target_map: BoneMap | None = None, so
     right = quat.rotate(w[:, hips_t], -np.broadcast_to(dst.lateral, (frames, 3)))
     foot_goals = np.full((frames, 2, 3), np.nan)
     palm_goals = np.full((frames, 2, 3), np.nan)
+    ball_offsets = np.full((frames, 2, 3), np.nan)
     changed = False
     for k, side in enumerate(SIDES):
         if not foot_ik:
@@ -255,19 +265,38 @@ def retarget(take: Take, target: Skeleton, target_map: BoneMap | None = None, so
         if not hand_ik or take.ball is None:
             break
         held = (contacts[:, CONTACT_BONES.index(f"{side}_hand")] > CONTACT_ON) & np.isfinite(take.ball).all(axis=1)
-        s_hand, t_hand = src.one[f"{side}_hand"], dst.one[f"{side}_hand"]
-        palm_s = p_src[:, s_hand] + HAND_OFFSET * quat.rotate(w_src[:, s_hand], src.aim(s_hand))
-        palm_t = pos[:, t_hand] + ratio * HAND_OFFSET * quat.rotate(w[:, t_hand], dst.aim(t_hand))
-        palm_goal = ball - (take.ball - palm_s)  # the ball where it sat on the source's palm
-        palm_goals[held, k] = palm_goal[held]
-        wrist_goal = palm_goal - (palm_t - pos[:, t_hand])
+        offset = take.ball - src.palm(side, w_src, p_src)
+        palm_goal = ball - offset  # the ball where it sat on the source's palm
+        palm_goals[held, k], ball_offsets[held, k] = palm_goal[held], offset[held]
+        wrist_goal = palm_goal - (dst.palm(side, w, pos, ratio) - pos[:, dst.one[f"{side}_hand"]])
         changed |= _reach(w, pos, [dst.one[f"{side}_{p}"] for p in ARM_PARTS], wrist_goal, held, right)
     if changed:
         _inherit(w, mapped, target.parents, unmapped_local)
-    local, translations, _ = _pose(target, w, hips_t, hips_pos)
+    local, translations, pos = _pose(target, w, hips_t, hips_pos)
+    palms = np.stack([dst.palm(side, w, pos, ratio) for side in SIDES], axis=1)
+    if ball is not None:
+        ball = ball + _ball_correction(palms - palm_goals, take.fps)
     out = Take(name=take.name, skeleton=target, rotations=local, translations=translations, fps=take.fps,
                ball=ball, contacts=take.contacts, phases=take.phases, labels=take.labels).validate()
-    return Retargeted(out, ratio, foot_goals, palm_goals, source_map, target_map)
+    return Retargeted(out, ratio, foot_goals, palm_goals, ball_offsets, palms, source_map, target_map)
+
+
+def _ball_correction(miss: np.ndarray, fps: float) -> np.ndarray:
+    """(F, 3) the shift that puts a held ball on the palm where the IK fell short, `miss` (F, 2, 3)
+    palm - goal per hand (NaN: not holding), faded in and out over BALL_BLEND_S around each hold."""
+    held = np.isfinite(miss[..., 0])
+    holding = held.any(axis=1)
+    if not holding.any():
+        return np.zeros((len(miss), 3))
+    count = np.maximum(held.sum(axis=1), 1)[:, None]
+    shift = np.where(held[..., None], miss, 0.0).sum(axis=1) / count  # both hands on it: halfway
+    frames = np.arange(len(miss))
+    on = np.flatnonzero(holding)
+    nearest = on[np.clip(np.searchsorted(on, frames), 0, len(on) - 1)]
+    before = on[np.clip(np.searchsorted(on, frames) - 1, 0, len(on) - 1)]
+    nearest = np.where(np.abs(before - frames) < np.abs(nearest - frames), before, nearest)
+    fade = np.clip(1.0 - np.abs(nearest - frames) / max(BALL_BLEND_S * fps, 1.0), 0.0, 1.0)
+    return shift[nearest] * fade[:, None]
 
 
 def _reach(w, pos, chain, goal, on, bend_axis) -> bool:

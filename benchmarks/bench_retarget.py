@@ -1,0 +1,132 @@
+"""Retargeting the showcase performance onto the test rigs (tests/retarget_rigs.py: Mixamo-named with
+A-pose arms, Unreal-named with 5 spine + 2 neck bones and longer legs, Blender-named 1.2 times larger,
+3ds Max Biped-named with 1 spine + 1 neck bone), measured per rig:
+
+- limb bone directions against the source (upper arm, forearm, upper leg, lower leg, foot; degrees,
+  median and max over bones and frames), after the rotation transfer alone and after the IK;
+- foot skating (core.runtime.metrics.foot_skating on the toe tips) of the target, also scaled back to the
+  source's size, and of the source;
+- planted ankles' distance to the contact positions they were pinned to (median, max, cm);
+- held ball: the ball's distance from where it sat on the source's palm, on the target's palm (median,
+  max, cm; two-handed holds included), and how far the arm IK fell short of that (max, frames > 1 cm);
+- hips height over the floor / source's, against the leg length ratio;
+- the time to retarget the take.
+
+Run: python benchmarks/bench_retarget.py [--seconds 14] [--json FILE]
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+REPO = Path(__file__).resolve().parents[1]
+for path in (REPO, REPO / "tests"):
+    if str(path) not in sys.path:
+        sys.path.insert(0, str(path))
+
+from addon.core import quat  # noqa: E402
+from addon.core.bundle import load_bundle  # noqa: E402
+from addon.core.control_curves import load_control_preset  # noqa: E402
+from addon.core.presets import shipped_folder  # noqa: E402
+from addon.core.retarget import retarget  # noqa: E402
+from addon.core.runtime.metrics import foot_skating  # noqa: E402
+from addon.core.runtime.rig import skeleton_for_bundle  # noqa: E402
+from addon.core.synthesis import synthesize  # noqa: E402
+from retarget_rigs import TARGETS  # noqa: E402
+
+LIMBS = [(f"{side}_{a}", f"{side}_{b}") for side in ("left", "right")
+         for a, b in (("upper_arm", "forearm"), ("forearm", "hand"), ("upper_leg", "lower_leg"),
+                      ("lower_leg", "foot"), ("foot", "toe"))]
+
+
+LEG_BONES = [k for k, (a, _) in enumerate(LIMBS) if a.split("_", 1)[1] in ("upper_leg", "lower_leg", "foot")]
+ARM_BONES = [k for k in range(len(LIMBS)) if k not in LEG_BONES]
+
+
+def _bone_vectors(take, bone_map):
+    pos = take.world()[1]
+    index = {c: take.skeleton.index(v[0]) for c, v in bone_map.chains.items() if c not in ("spine", "neck")}
+    return np.stack([pos[:, index[b]] - pos[:, index[a]] for a, b in LIMBS], axis=1)
+
+
+def _angles(u, v):
+    return np.degrees(np.arctan2(np.linalg.norm(np.cross(u, v), axis=-1), np.sum(u * v, axis=-1)))
+
+
+def _toes(take, bone_map):
+    """(F, 2, 3) the toe tips (the toe joints' End Sites), where the contacts are measured."""
+    rot, pos = take.world()
+    joints = [take.skeleton.index(bone_map.chains[f"{s}_toe"][0]) for s in ("left", "right")]
+    return np.stack([pos[:, j] + quat.rotate(rot[:, j], take.skeleton.tails[j]) for j in joints], axis=1)
+
+
+def measure(take, name, target) -> dict:
+    start = time.perf_counter()
+    out = retarget(take, target)
+    seconds = time.perf_counter() - start
+    plain = retarget(take, target, foot_ik=False, hand_ik=False)
+    src_vec = _bone_vectors(take, out.source_map)
+    before = _angles(src_vec, _bone_vectors(plain.take, plain.target_map))
+    after = _angles(src_vec, _bone_vectors(out.take, out.target_map))
+    pos = out.take.world()[1]
+    ankles = np.stack([pos[:, target.index(out.target_map.chains[f"{s}_foot"][0])] for s in ("left", "right")], axis=1)
+    planted = np.isfinite(out.foot_goals[..., 0])
+    pin = np.linalg.norm(ankles[planted] - out.foot_goals[planted], axis=-1) * 100
+    held = np.isfinite(out.palm_goals[..., 0])
+    reach = np.linalg.norm(out.palms[held] - out.palm_goals[held], axis=-1) * 100
+    ball = np.broadcast_to(out.take.ball[:, None], out.palms.shape)
+    palm = np.linalg.norm(ball - out.palms - out.ball_offsets, axis=-1)[held] * 100
+    hips_s = take.world()[1][:, take.skeleton.index(out.source_map.chains["hips"][0]), 2]
+    hips_t = pos[:, target.index(out.target_map.chains["hips"][0]), 2]
+    return {"rig": name, "joints": len(target), "spine_neck": f"{len(out.target_map.bones('spine'))}+"
+            f"{len(out.target_map.bones('neck'))}", "leg_ratio": out.leg_ratio,
+            "hips_height_ratio": float(np.mean(hips_t / hips_s)),
+            "dir_deg_transfer": [float(np.median(before)), float(before.max())],
+            "dir_deg_after_ik": [float(np.median(after)), float(after.max())],
+            "dir_deg_after_ik_legs_arms_p95": [float(np.percentile(after[:, LEG_BONES], 95)),
+                                               float(np.percentile(after[:, ARM_BONES], 95))],
+            "skating_target": foot_skating(_toes(out.take, out.target_map), take.fps),
+            # ... and in the source's size: positions / leg ratio (heights and speeds scale with the body)
+            "skating_target_normalised": foot_skating(_toes(out.take, out.target_map) / out.leg_ratio, take.fps),
+            "skating_source": foot_skating(_toes(take, out.source_map), take.fps),
+            "pin_cm": [float(np.median(pin)), float(pin.max())], "pinned_frames": int(planted.sum()),
+            "palm_cm": [float(np.median(palm)), float(palm.max())], "held_frames": int(held.sum()),
+            "reach_cm": [float(np.median(reach)), float(reach.max())],
+            "reach_short_frames": int((reach > 1.0).sum()),
+            "ms": seconds * 1e3}
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--seconds", type=float, default=14.0, help="length of the showcase (default: all of it)")
+    parser.add_argument("--json", type=Path, help="also write the numbers here")
+    args = parser.parse_args(argv)
+    bundle = load_bundle(shipped_folder("models") / "default.npz")
+    take = synthesize(bundle, load_control_preset("showcase"), args.seconds, None, skeleton_for_bundle(bundle)).take
+    rows = [measure(take, name, build()) for name, build in TARGETS.items()]
+    print(f"showcase: {take.frames} frames at {take.fps:g} fps, {len(take.skeleton)} joints (CMU)\n")
+    print("| rig | joints | spine+neck | leg ratio | hips height ratio | direction deg, transfer (median / max) "
+          "| after IK (median / max) | skating m/s target (normalised) / source | planted ankle cm (median / max) "
+          "| held ball to palm cm (median / max) | arm IK short cm (max; frames > 1 cm) | ms |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|")
+    for r in rows:
+        print(f"| {r['rig']} | {r['joints']} | {r['spine_neck']} | {r['leg_ratio']:.4f} | {r['hips_height_ratio']:.4f} "
+              f"| {r['dir_deg_transfer'][0]:.1e} / {r['dir_deg_transfer'][1]:.1e} "
+              f"| {r['dir_deg_after_ik'][0]:.2f} / {r['dir_deg_after_ik'][1]:.2f} "
+              f"(p95 legs {r['dir_deg_after_ik_legs_arms_p95'][0]:.2f}, arms {r['dir_deg_after_ik_legs_arms_p95'][1]:.2f}) "
+              f"| {r['skating_target']:.3f} ({r['skating_target_normalised']:.3f}) / {r['skating_source']:.3f} "
+              f"| {r['pin_cm'][0]:.2f} / {r['pin_cm'][1]:.2f} ({r['pinned_frames']}) "
+              f"| {r['palm_cm'][0]:.2f} / {r['palm_cm'][1]:.2f} ({r['held_frames']}) "
+              f"| {r['reach_cm'][1]:.1f}; {r['reach_short_frames']} | {r['ms']:.0f} |")
+    if args.json:
+        args.json.write_text(json.dumps(rows, indent=2) + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
