@@ -14,12 +14,13 @@ from __future__ import annotations
 import bpy
 
 from .ops import (analysis_ops, bake_ops, contact_ops, export_ops, import_ops, label_ops, live_ops, network_ops,
-                  rig_ops, train_ops)
+                  retarget_ops, rig_ops, train_ops)
 from .ui import (analysis_panels, bake_panel, keymaps, live_panel, live_props, network_panels, panels, preferences,
-                 props)
+                 props, retarget_panel, retarget_props)
 
-_MODULES = (preferences, props, live_props, import_ops, analysis_ops, label_ops, contact_ops, network_ops, train_ops,
-            rig_ops, live_ops, bake_ops, export_ops, panels, analysis_panels, network_panels, live_panel, bake_panel)
+_MODULES = (preferences, props, live_props, retarget_props, import_ops, analysis_ops, label_ops, contact_ops,
+            network_ops, train_ops, rig_ops, live_ops, bake_ops, export_ops, retarget_ops, panels, analysis_panels,
+            network_panels, live_panel, bake_panel, retarget_panel)
 
 
 def _classes():
@@ -31,6 +32,7 @@ def register():
         bpy.utils.register_class(cls)
     props.register_properties()
     live_props.register_properties()
+    retarget_props.register_properties()
     bpy.types.TOPBAR_MT_file_import.append(panels.menu_import)
     keymaps.register_keymaps()
 
@@ -40,6 +42,7 @@ def unregister():
     live_ops.stop_live()
     keymaps.unregister_keymaps()
     bpy.types.TOPBAR_MT_file_import.remove(panels.menu_import)
+    retarget_props.unregister_properties()
     live_props.unregister_properties()
     props.unregister_properties()
     for cls in reversed(_classes()):
