@@ -10,6 +10,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
 from courtside.commands.evaluate import CHECKS, ROWS
 
 REPO = Path(__file__).resolve().parents[1]
@@ -55,3 +57,14 @@ def test_a_short_evaluation_reports_every_metric_for_two_models(tmp_path, cmu):
     assert all("shot_ok" not in r for r in runs)
     assert re.search(r"\| shot: .* \| - n/a \| - n/a \|", report)
     assert "held-out mocap (split by clip): 06_05, 06_07" in report.lower()
+
+
+@pytest.mark.blender
+def test_contact_sheets_are_rendered_and_linked_from_the_report(tmp_path, cmu):
+    out = tmp_path / "report"
+    result = courtside("evaluate", "--library", cmu, "--presets", "dribble_forward", "--styles", "none",
+                       "--seeds", "1", "--seconds", "2", "--out", out, "--contact-sheets", "--quiet")
+    assert result.returncode == 0, result.stderr + result.stdout
+    sheet = out / "sheet_default_dribble_forward.png"
+    assert sheet.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert f"]({sheet.name})" in (out / "report.md").read_text()
