@@ -1,15 +1,16 @@
 """Retargeting the showcase performance onto the test rigs (tests/retarget_rigs.py: Mixamo-named with
 A-pose arms, Unreal-named with 5 spine + 2 neck bones and longer legs, Blender-named 1.2 times larger,
-3ds Max Biped-named with 1 spine + 1 neck bone), measured per rig:
+3ds Max Biped-named with 1 spine + 1 neck bone) and Rigify's human metarig (through the bpy module),
+measured per rig:
 
 - limb bone directions against the source (upper arm, forearm, upper leg, lower leg, foot; degrees,
   median and max over bones and frames), after the rotation transfer alone and after the IK;
 - foot skating (core.runtime.metrics.foot_skating on the toe tips) of the target, also scaled back to the
   source's size, and of the source;
-- planted ankles' distance to the contact positions they were pinned to (median, max, cm);
+- planted foot ends' (toe tips') distance to the contact positions they were pinned to (median, max, cm);
 - held ball: the ball's distance from where it sat on the source's palm, on the target's palm (median,
   max, cm; two-handed holds included), and how far the arm IK fell short of that (max, frames > 1 cm);
-- hips height over the floor / source's, against the leg length ratio;
+- hips height (at the top of the legs) over the floor / source's, against the leg length ratio;
 - the time to retarget the take.
 
 Run: python benchmarks/bench_retarget.py [--seconds 14] [--json FILE]
@@ -74,15 +75,16 @@ def measure(take, name, target) -> dict:
     before = _angles(src_vec, _bone_vectors(plain.take, plain.target_map))
     after = _angles(src_vec, _bone_vectors(out.take, out.target_map))
     pos = out.take.world()[1]
-    ankles = np.stack([pos[:, target.index(out.target_map.chains[f"{s}_foot"][0])] for s in ("left", "right")], axis=1)
     planted = np.isfinite(out.foot_goals[..., 0])
-    pin = np.linalg.norm(ankles[planted] - out.foot_goals[planted], axis=-1) * 100
+    pin = np.linalg.norm(_toes(out.take, out.target_map)[planted] - out.foot_goals[planted], axis=-1) * 100
     held = np.isfinite(out.palm_goals[..., 0])
     reach = np.linalg.norm(out.palms[held] - out.palm_goals[held], axis=-1) * 100
     ball = np.broadcast_to(out.take.ball[:, None], out.palms.shape)
     palm = np.linalg.norm(ball - out.palms - out.ball_offsets, axis=-1)[held] * 100
-    hips_s = take.world()[1][:, take.skeleton.index(out.source_map.chains["hips"][0]), 2]
-    hips_t = pos[:, target.index(out.target_map.chains["hips"][0]), 2]
+    # The hips' height at the top of the legs (the upper legs' midpoint), as core.retarget scales it.
+    legs = [f"{s}_upper_leg" for s in ("left", "right")]
+    hips_s = take.world()[1][:, [take.skeleton.index(out.source_map.chains[c][0]) for c in legs], 2].mean(axis=1)
+    hips_t = pos[:, [target.index(out.target_map.chains[c][0]) for c in legs], 2].mean(axis=1)
     return {"rig": name, "joints": len(target), "spine_neck": f"{len(out.target_map.bones('spine'))}+"
             f"{len(out.target_map.bones('neck'))}", "leg_ratio": out.leg_ratio,
             "hips_height_ratio": float(np.mean(hips_t / hips_s)),
@@ -101,6 +103,19 @@ def measure(take, name, target) -> dict:
             "ms": seconds * 1e3}
 
 
+def rigify_metarig():
+    """Rigify's human metarig (the add-on the bpy wheel ships), its rest as a Skeleton."""
+    import bpy
+    import addon_utils  # (Blender's own module: importable once bpy is)
+
+    from addon.blender.jobs.retarget import target_skeleton
+
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    addon_utils.enable("rigify", default_set=False)
+    bpy.ops.object.armature_human_metarig_add()
+    return target_skeleton(bpy.context.active_object)
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--seconds", type=float, default=14.0, help="length of the showcase (default: all of it)")
@@ -108,10 +123,11 @@ def main(argv=None) -> int:
     args = parser.parse_args(argv)
     bundle = load_bundle(shipped_folder("models") / "default.npz")
     take = synthesize(bundle, load_control_preset("showcase"), args.seconds, None, skeleton_for_bundle(bundle)).take
-    rows = [measure(take, name, build()) for name, build in TARGETS.items()]
+    rigs = dict(TARGETS, rigify_metarig=rigify_metarig)
+    rows = [measure(take, name, build()) for name, build in rigs.items()]
     print(f"showcase: {take.frames} frames at {take.fps:g} fps, {len(take.skeleton)} joints (CMU)\n")
     print("| rig | joints | spine+neck | leg ratio | hips height ratio | direction deg, transfer (median / max) "
-          "| after IK (median / max) | skating m/s target (normalised) / source | planted ankle cm (median / max) "
+          "| after IK (median / max) | skating m/s target (normalised) / source | planted toe tip cm (median / max) "
           "| held ball to palm cm (median / max) | arm IK short cm (max; frames > 1 cm) | ms |")
     print("|---|---|---|---|---|---|---|---|---|---|---|---|")
     for r in rows:

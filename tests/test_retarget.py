@@ -113,9 +113,10 @@ def test_scaled_target_hips_height_ratio_is_the_leg_ratio(showcase):
     src_legs = retarget(showcase, showcase.skeleton).leg_ratio
     assert src_legs == pytest.approx(1.0)
     assert out.leg_ratio == pytest.approx(1.2 * 1.1, rel=1e-6)  # a 1.2 times larger body, legs 10 % longer
-    hips_s = showcase.world()[1][:, showcase.skeleton.index("Hips")]
-    hips_t = out.take.world()[1][:, out.take.skeleton.index("hips")]
-    np.testing.assert_allclose(hips_t[:, 2] / hips_s[:, 2], out.leg_ratio, rtol=1e-9)
+    # The hips' height, at the top of the legs (the upper legs' midpoint; the floor is z = 0).
+    top_s = showcase.world()[1][:, [showcase.skeleton.index(n) for n in ("LeftUpLeg", "RightUpLeg")]].mean(axis=1)
+    top_t = out.take.world()[1][:, [out.take.skeleton.index(n) for n in ("thigh.L", "thigh.R")]].mean(axis=1)
+    np.testing.assert_allclose(top_t[:, 2] / top_s[:, 2], out.leg_ratio, rtol=1e-9)
 
 
 @pytest.mark.parametrize("name", sorted(TARGETS))
@@ -126,8 +127,9 @@ def test_planted_feet_and_held_ball_after_ik(showcase, name):
     for k, side in enumerate(("left", "right")):
         planted = showcase.contacts[:, k] > CONTACT_ON
         assert planted.sum() > 10
-        ankle = pos[:, target.index(out.target_map.chains[f"{side}_foot"][0])]
-        assert np.linalg.norm(ankle[planted] - out.foot_goals[planted, k], axis=-1).max() < 0.02
+        toe = target.index(out.target_map.chains[f"{side}_toe"][0])
+        tip = pos[:, toe] + quat.rotate(out.take.world()[0][:, toe], target.tails[toe])
+        assert np.linalg.norm(tip[planted] - out.foot_goals[planted, k], axis=-1).max() < 0.02
     held = ~np.isnan(out.palm_goals[..., 0])
     assert held.any()
     # The ball sits where it sat on the source's palm (the IK's reach, or the ball moved onto the palm).

@@ -50,6 +50,26 @@ def test_retarget_take_bakes_what_core_computes(armature):
     np.testing.assert_allclose(baked.world()[1][:, names], expected.world()[1], atol=1e-4)
 
 
+def test_retarget_onto_rigify_human_metarig(armature):
+    """Rigify's own human metarig (from the add-on the bpy wheel ships): spine.NNN torso, .L/.R limbs,
+    rolled bones, face and finger bones left out of the map."""
+    import addon_utils
+
+    addon_utils.enable("rigify", default_set=False)
+    bpy.ops.object.armature_human_metarig_add()
+    target = bpy.context.active_object
+    assert target.type == 'ARMATURE' and "spine.006" in target.data.bones
+    target.courtside_retarget.source = armature
+    bpy.ops.courtside.retarget_auto_map()
+    rows = {r.chain: r.bones for r in target.courtside_retarget.rows}
+    assert (rows["hips"], rows["neck"], rows["left_lower_leg"]) == ("spine", "spine.004, spine.005", "shin.L")
+    assert bpy.ops.courtside.retarget_take() == {'FINISHED'}
+    baked = take_data.take_from_armature(bpy.context.scene, target, take_data.baked_strips(target)[0])
+    expected = retarget(take_data.take_from_armature(bpy.context.scene, armature), target_skeleton(target)).take
+    names = [baked.skeleton.index(n) for n in expected.skeleton.names]
+    np.testing.assert_allclose(baked.world()[1][:, names], expected.world()[1], atol=1e-4)
+
+
 def test_a_target_without_legs_is_refused_and_left_untouched(armature):
     from addon.core.skeleton import Skeleton
 

@@ -78,6 +78,22 @@ def test_rigify_deform_chain_roles():
     assert bone_map.chains["left_upper_leg"] == ["DEF-thigh.L"] and bone_map.chains["left_lower_leg"] == ["DEF-shin.L"]
 
 
+def test_rigify_metarig_names_and_a_generated_rig_refused():
+    joints = [("spine", None)] + [(f"spine.00{i}", f"spine.00{i - 1}" if i > 1 else "spine") for i in range(1, 7)]
+    for s in "LR":
+        joints += [(f"pelvis.{s}", "spine"), (f"thigh.{s}", "spine"), (f"shin.{s}", f"thigh.{s}"),
+                   (f"foot.{s}", f"shin.{s}"), (f"toe.{s}", f"foot.{s}"), (f"heel.02.{s}", f"shin.{s}"),
+                   (f"shoulder.{s}", "spine.003"), (f"upper_arm.{s}", f"shoulder.{s}"),
+                   (f"forearm.{s}", f"upper_arm.{s}"), (f"hand.{s}", f"forearm.{s}"), (f"palm.01.{s}", f"hand.{s}")]
+    bone_map = auto_map(_skeleton(joints))
+    assert bone_map.missing() == [] and bone_map.chains["hips"] == ["spine"] and bone_map.chains["head"] == ["spine.006"]
+    assert bone_map.chains["spine"] == ["spine.001", "spine.002", "spine.003"]
+    assert bone_map.chains["neck"] == ["spine.004", "spine.005"]
+    generated = _skeleton(joints + [("ORG-spine", "spine"), ("MCH-torso.parent", "spine")])
+    with pytest.raises(CourtsideError, match="generated Rigify rig.*metarig"):
+        auto_map(generated, "rig")
+
+
 def test_unreal_root_and_biped_pelvis_are_not_mistaken():
     roles = detect_roles(unreal_rig())
     assert roles["hips"] == "pelvis" and roles["left_toe"] == "ball_l" and roles["left_shoulder"] == "clavicle_l"

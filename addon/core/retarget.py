@@ -13,10 +13,11 @@ source chain's rotations relative to the bone above it, sampled at each target b
 (`_sample_chain`): 3 source bones onto 1 give it the top one's rotation, 1 onto 3 spread it.
 Target bones the map leaves out (twist segments, fingers, a root bone) turn with their parent.
 
-Proportions: the hips' path is scaled by the leg-length ratio about the take's start on the
-floor, so the hips' height over the floor is that ratio of the source's. Then two-bone IK
-(`core.runtime.foot_ik`) pins the ankles of planted feet (the take's foot contacts) to the
-source's ankles scaled the same way, and moves a hand that holds the ball (its hand contact)
+Proportions: the path of the top of the legs (the upper legs' midpoint, where the hips carry them)
+is scaled by the leg-length ratio about the take's start on the floor, so its height over the floor
+is that ratio of the source's whatever the height of each rig's hips joint above it. Then two-bone IK
+(`core.runtime.foot_ik`) pins the ends of planted feet (toe tips; the take's foot contacts) to the
+source's scaled the same way (the foot keeps its rotation), and moves a hand that holds the ball (its hand contact)
 so that the ball sits on its palm where it sat on the source's; where the arm cannot reach (other
 arm proportions), the ball moves onto the palm instead, faded in and out around the hold.
 """
@@ -48,7 +49,7 @@ ARM_PARTS = ("upper_arm", "forearm", "hand")
 class Retargeted:
     take: Take  # on the target skeleton
     leg_ratio: float  # target leg length / source leg length: the scale of the root's path
-    foot_goals: np.ndarray  # (F, 2, 3) where each planted ankle was pinned (left, right); NaN: not planted
+    foot_goals: np.ndarray  # (F, 2, 3) where each planted foot end was pinned (left, right); NaN: not planted
     palm_goals: np.ndarray  # (F, 2, 3) where the IK put each palm to hold the ball; NaN: not holding
     ball_offsets: np.ndarray  # (F, 2, 3) the held ball's centre from the source's palm; NaN: not holding
     palms: np.ndarray  # (F, 2, 3) the target's palm centres after the IK (the ball sits at goal + miss)
@@ -105,6 +106,17 @@ class _Body:
         if not np.isnan(sk.tails[joint, 0]) and np.linalg.norm(sk.tails[joint]) > 1e-6:
             return self._unit(sk.tails[joint])
         return self._unit(sk.offsets[joint])
+
+    def legs_top(self, pos: np.ndarray) -> np.ndarray:
+        """(F, 3) the midpoint of the upper legs' joints in a pose."""
+        return np.mean([pos[:, self.one[f"{side}_upper_leg"]] for side in SIDES], axis=0)
+
+    def foot_end(self, side: str, w: np.ndarray, pos: np.ndarray) -> np.ndarray:
+        """(F, 3) the foot's end in a pose: the toe's End Site (else the toe joint, else the ankle),
+        where the contact detector and the controller's foot locking measure a planted foot."""
+        joint = self.one.get(f"{side}_toe", self.one[f"{side}_foot"])
+        tail = self.skeleton.tails[joint]
+        return pos[:, joint] + (0.0 if np.isnan(tail[0]) else quat.rotate(w[:, joint], tail))
 
     def palm(self, side: str, w: np.ndarray, pos: np.ndarray, scale: float = 1.0) -> np.ndarray:
         """(F, 3) the palm centre of a pose: HAND_OFFSET (times `scale`) along the hand bone."""
@@ -241,7 +253,10 @@ def retarget(take: Take, target: Skeleton, target_map: BoneMap | None = None, so
         return base + ratio * (points - base)
 
     hips_t = dst.one["hips"]
-    hips_pos = scaled(p_src[:, hips_s])
+    # The top of the legs (the upper legs' midpoint) follows the source's, scaled: rigs place their
+    # hips joint at other heights above it (Rigify's metarig: 10 cm higher than CMU's).
+    provisional = _pose(target, w, hips_t, p_src[:, hips_s])[2]
+    hips_pos = p_src[:, hips_s] + scaled(src.legs_top(p_src)) - dst.legs_top(provisional)
     _, _, pos = _pose(target, w, hips_t, hips_pos)
     ball = None if take.ball is None else scaled(take.ball, BALL_RADIUS_M)
     contacts = np.zeros((frames, len(CONTACT_BONES))) if take.contacts is None else np.asarray(take.contacts)
@@ -254,9 +269,10 @@ def retarget(take: Take, target: Skeleton, target_map: BoneMap | None = None, so
         if not foot_ik:
             break
         planted = contacts[:, CONTACT_BONES.index(f"{side}_foot")] > CONTACT_ON
-        goal = scaled(p_src[:, src.one[f"{side}_foot"]])
+        goal = scaled(src.foot_end(side, w_src, p_src))  # where the contact is measured: the toe tip
         foot_goals[planted, k] = goal[planted]
-        changed |= _reach(w, pos, [dst.one[f"{side}_{p}"] for p in LEG_PARTS], goal, planted, right)
+        ankle_goal = goal - (dst.foot_end(side, w, pos) - pos[:, dst.one[f"{side}_foot"]])
+        changed |= _reach(w, pos, [dst.one[f"{side}_{p}"] for p in LEG_PARTS], ankle_goal, planted, right)
     if changed:
         _inherit(w, mapped, target.parents, unmapped_local)
         _, _, pos = _pose(target, w, hips_t, hips_pos)

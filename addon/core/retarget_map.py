@@ -19,7 +19,7 @@ from .atomic import write_text_atomic
 from .errors import CourtsideError
 from .jsonfile import read_json
 from .names import file_in
-from .roles import classify, detect_roles
+from .roles import detect_roles, joint_kinds
 from .skeleton import Skeleton
 
 FORMAT = "courtside-bone-map"
@@ -66,10 +66,15 @@ class BoneMap:
 def auto_map(skeleton: Skeleton, name: str = "auto") -> BoneMap:
     """The map that the detected roles give: the path from the hips to the head split by name into
     spine and neck (a bone named neither counts as spine below the first neck bone, as neck above)."""
+    if any(n.startswith("MCH-") for n in skeleton.names) and any(n.startswith("ORG-") for n in skeleton.names):
+        raise CourtsideError(f"'{name}' is a generated Rigify rig: its bones follow the controls' constraints, so "
+                             "keys on them would not show; retarget onto its metarig (then generate the rig "
+                             "again), or map the bones of a deform-only export in a bone map preset")
     roles = detect_roles(skeleton)
     chains = {c: [roles[c]] for c in CHAINS if c not in MULTI_BONE_CHAINS and roles.get(c)}
     path = roles.get("spine") or []
-    kinds = [classify(b)[1] for b in path]
+    kind_of = {n: role for n, (_, role) in zip(skeleton.names, joint_kinds(skeleton))}
+    kinds = [kind_of[b] for b in path]
     first_neck = kinds.index("neck") if "neck" in kinds else len(path)
     chains["spine"], chains["neck"] = list(path[:first_neck]), list(path[first_neck:])
     return BoneMap(name=name, chains={c: v for c, v in chains.items() if v})

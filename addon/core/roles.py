@@ -158,6 +158,11 @@ def joint_kinds(skeleton: Skeleton) -> list[tuple[str | None, str | None]]:
     `L_Thorax`, 3ds Max `LeftShoulder` under `LeftCollar`, `LeftHip` above `LeftKnee`.
     """
     kinds = [classify(n) for n in skeleton.names]
+    if "spine.006" in skeleton.names:  # Rigify's human metarig: its torso is one chain named spine.NNN
+        for j, n in enumerate(skeleton.names):
+            m = _RIGIFY_SPINE.match(f"ORG-{n}")
+            if m and int(m.group(1) or 0) < len(_RIGIFY_SPINE_ROLES):
+                kinds[j] = (None, _RIGIFY_SPINE_ROLES[int(m.group(1) or 0)])
     for side in ("left", "right"):
         for upper, lower, named_as in (("upper_arm", "forearm", "shoulder"), ("upper_leg", "lower_leg", "hip_joint")):
             if (side, upper) in kinds or (side, lower) not in kinds:
