@@ -91,9 +91,15 @@ def _index_map(skeleton, bone_map):
     return BoneMap(bone_map.name, {c: [skeleton.index(b) for b in v] for c, v in bone_map.chains.items()})
 
 
-@pytest.mark.parametrize("rig", [biped_rig, unreal_rig, blender_rig])
+def _no_neck_rig():
+    from retarget_rigs import BLENDER
+
+    return humanoid(BLENDER, 2, 0)
+
+
+@pytest.mark.parametrize("rig", [biped_rig, unreal_rig, blender_rig, _no_neck_rig])
 def test_other_chain_counts_keep_limbs_head_and_chest(showcase, rig):
-    """1 spine + 1 neck (collapse), 5 + 2 (spread) and 3 + 2 against the source's 3 + 2: the limbs
+    """1 spine + 1 neck (collapse), 5 + 2 (spread), 3 + 2, 2 + none against the source's 3 + 2: the limbs
     still point the source's way, and the top of the spine turns as the source's top does."""
     target = rig()
     out = retarget(showcase, target, foot_ik=False, hand_ik=False)

@@ -129,6 +129,12 @@ class _Body:
         after = (self.chain["neck"] + [self.one["head"]])[0] if chain == "spine" else self.one["head"]
         return bones + [after]
 
+    def chain_direction(self, chain: str) -> np.ndarray:
+        """The rest direction from the chain's first joint to its end (the body's up for an empty one)."""
+        points = self.rest[self.chain_points(chain)]
+        span = points[-1] - points[0]
+        return self._unit(span) if np.linalg.norm(span) > 1e-6 else self.up
+
     def chain_anchor(self, chain: str) -> int:
         """The joint above the chain: the hips for the spine, the top of the spine for the neck."""
         return (self.chain["spine"] or [self.one["hips"]])[-1] if chain == "neck" else self.one["hips"]
@@ -185,21 +191,9 @@ def _pose(skeleton: Skeleton, w: np.ndarray, hips: int, hips_pos: np.ndarray):
     return quat.make_continuous(local), translations, pos
 
 
-def retarget(take: Take, target: Skeleton, target_map: BoneMap | None = None, source_map: BoneMap | None = None,
-             *, foot_ik: bool = True, hand_ik: bool = True, floor: float = 0.0) -> Retargeted:
-    """The take on `target` (maps: detected from the names unless given). Raises a CourtsideError
-    naming the missing chains when either skeleton is not a humanoid the maps cover, and one naming
-    both leg lengths when the skeletons are in different units."""
-    take.validate()
-    source_map = (source_map or auto_map(take.skeleton, "source")).check_against(take.skeleton, "the take's skeleton")
-    target_map = (target_map or auto_map(target, "target")).check_against(target, "the target")
-    src, dst = _Body(take.skeleton, source_map), _Body(target, target_map)
-    ratio = dst.leg_length / src.leg_length
-    if not 1.0 / MAX_LEG_RATIO <= ratio <= MAX_LEG_RATIO:
-        raise CourtsideError(f"the target's legs are {dst.leg_length:.4g} long against the take's "
-                             f"{src.leg_length:.4g} m: the rig is in other units (scale it to metres)")
-    w_src, p_src = take.world()
-    frames, joints = take.frames, len(target)
+def _transfer(src: _Body, dst: _Body, w_src: np.ndarray):
+    """World rotations (F, J, 4) of the target's mapped bones from the source's, and which are mapped."""
+    frames, joints = len(w_src), len(dst.skeleton)
     w = np.zeros((frames, joints, 4))
     mapped = np.zeros(joints, dtype=bool)
 
@@ -225,18 +219,38 @@ def retarget(take: Take, target: Skeleton, target_map: BoneMap | None = None, so
             for s, t in zip(s_bones, t_bones):
                 put(t, quat.multiply(w_src[:, s], _frame_alignment(dst.aim(t), dst.lateral, src.aim(s), src.lateral)))
             continue
-        direction = {}
-        for body in (src, dst):
-            points = body.rest[body.chain_points(chain)]
-            direction[body] = body._unit(points[-1] - points[0])
-        align = _frame_alignment(direction[dst], dst.lateral, direction[src], src.lateral)
+        if not t_bones:
+            continue
+        align = _frame_alignment(dst.chain_direction(chain), dst.lateral, src.chain_direction(chain), src.lateral)
         anchor = w_src[:, src.chain_anchor(chain)]
+        if not s_bones:  # the target's chain turns with the bone above it
+            for t in t_bones:
+                put(t, quat.multiply(anchor, align))
+            continue
         knots = np.concatenate([np.broadcast_to(quat.identity(), (1, frames, 4)),
                                 quat.multiply(quat.conjugate(anchor)[None], w_src[:, s_bones].transpose(1, 0, 2))])
-        f_knots = np.concatenate([[0.0], src.end_fractions(chain)]) if s_bones else np.zeros(1)
+        f_knots = np.concatenate([[0.0], src.end_fractions(chain)])
         for t, f in zip(t_bones, dst.end_fractions(chain)):
-            q = _sample_chain(knots, f_knots, f) if s_bones else quat.identity((frames,))
-            put(t, quat.multiply(anchor, quat.multiply(q, align)))
+            put(t, quat.multiply(anchor, quat.multiply(_sample_chain(knots, f_knots, f), align)))
+    return w, mapped
+
+
+def retarget(take: Take, target: Skeleton, target_map: BoneMap | None = None, source_map: BoneMap | None = None,
+             *, foot_ik: bool = True, hand_ik: bool = True, floor: float = 0.0) -> Retargeted:
+    """The take on `target` (maps: detected from the names unless given). Raises a CourtsideError
+    naming the missing chains when either skeleton is not a humanoid the maps cover, and one naming
+    both leg lengths when the skeletons are in different units."""
+    take.validate()
+    source_map = (source_map or auto_map(take.skeleton, "source")).check_against(take.skeleton, "the take's skeleton")
+    target_map = (target_map or auto_map(target, "target")).check_against(target, "the target")
+    src, dst = _Body(take.skeleton, source_map), _Body(target, target_map)
+    ratio = dst.leg_length / src.leg_length
+    if not 1.0 / MAX_LEG_RATIO <= ratio <= MAX_LEG_RATIO:
+        raise CourtsideError(f"the target's legs are {dst.leg_length:.4g} long against the take's "
+                             f"{src.leg_length:.4g} m: the rig is in other units (scale it to metres)")
+    w_src, p_src = take.world()
+    frames, joints = take.frames, len(target)
+    w, mapped = _transfer(src, dst, w_src)
     # Unmapped bones: the source's rotation for a bone of the same name (fingers, hip joints), else rest.
     unmapped_local = np.broadcast_to(quat.identity(), (frames, joints, 4)).copy()
     same = [(j, take.skeleton.index(n)) for j, n in enumerate(target.names) if n in take.skeleton.names]
