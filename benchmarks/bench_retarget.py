@@ -13,7 +13,10 @@ measured per rig:
 - hips height (at the top of the legs) over the floor / source's, against the leg length ratio;
 - the time to retarget the take.
 
-Run: python benchmarks/bench_retarget.py [--seconds 14] [--json FILE]
+With --blender instead: 1,800 frames onto a 60-bone rig with odd bone rolls, Courtside's route (read,
+retarget, bake) against Copy Rotation constraints + nla.bake, times and directions read back.
+
+Run: python benchmarks/bench_retarget.py [--seconds 14] [--json FILE] [--blender]
 """
 from __future__ import annotations
 
@@ -49,10 +52,10 @@ LEG_BONES = [k for k, (a, _) in enumerate(LIMBS) if a.split("_", 1)[1] in ("uppe
 ARM_BONES = [k for k in range(len(LIMBS)) if k not in LEG_BONES]
 
 
-def _bone_vectors(take, bone_map):
+def _bone_vectors(take, bone_map, pairs=LIMBS):
     pos = take.world()[1]
     index = {c: take.skeleton.index(v[0]) for c, v in bone_map.chains.items() if c not in ("spine", "neck")}
-    return np.stack([pos[:, index[b]] - pos[:, index[a]] for a, b in LIMBS], axis=1)
+    return np.stack([pos[:, index[b]] - pos[:, index[a]] for a, b in pairs], axis=1)
 
 
 def _angles(u, v):
@@ -116,11 +119,117 @@ def rigify_metarig():
     return target_skeleton(bpy.context.active_object)
 
 
+def sixty_bone_rig():
+    """The Unreal-named rig with three bones per finger and thumb, and an IK foot bone per side: 60 bones."""
+    from addon.core.skeleton import Skeleton
+
+    rig = TARGETS["unreal"]()
+    names, parents = list(rig.names), list(rig.parents)
+    offsets, tails = list(rig.offsets), list(rig.tails)
+    for side in ("l", "r"):
+        hand = names.index(f"hand_{side}")
+        direction = rig.tails[hand] / np.linalg.norm(rig.tails[hand])
+        for finger in ("thumb", "index", "middle", "ring", "pinky"):
+            parent = hand
+            for k in range(1, 4):
+                names.append(f"{finger}_0{k}_{side}")
+                parents.append(parent)
+                offsets.append(direction * (0.08 if k == 1 else 0.03))
+                tails.append(np.full(3, np.nan) if k < 3 else direction * 0.02)
+                parent = len(names) - 1
+        names.append(f"ik_foot_{side}")
+        parents.append(names.index("root"))
+        offsets.append(rig.rest_positions()[names.index(f"foot_{side}")])
+        tails.append(np.array([0.0, 0.0, 0.1]))
+    return Skeleton(names, parents, np.array(offsets), np.array(tails))
+
+
+def blender_comparison(take) -> dict:
+    """Courtside's route (read the take, core.retarget, bake) against Blender's: a Copy Rotation
+    constraint (world space) per mapped bone and Copy Location on the hips, then nla.bake with visual
+    keying. Both onto the 60-bone rig; the limb directions of both read back against the source's."""
+    import bpy
+
+    from addon.blender.data.convert import edit_mode, new_armature
+    from addon.blender.data.takes import take_from_armature
+    from addon.blender.jobs.bake import bake_take
+    from addon.blender.jobs.retarget import retarget_onto
+    from addon.core.retarget_map import auto_map
+
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    context, scene = bpy.context, bpy.context.scene
+    scene.frame_start, scene.frame_end = 1, take.frames
+    source = new_armature(context, take.skeleton, "Source")
+    bake_take(scene, source, take, frame_start=1)
+    rig = sixty_bone_rig()
+    rolls = np.random.default_rng(7).uniform(-np.pi, np.pi, len(rig))  # a studio rig's odd bone rolls
+    targets = {}
+    for name in ("Courtside", "Courtside, no IK", "Constraints"):
+        targets[name] = obj = new_armature(context, rig, name)
+        with edit_mode(context, obj) as edit_bones:
+            for bone, roll in zip(edit_bones, rolls):
+                bone.roll = roll
+    ours, theirs = targets["Courtside"], targets["Constraints"]
+    start = time.perf_counter()
+    source_take = take_from_armature(scene, source)
+    result, _ = retarget_onto(scene, source_take, ours, frame_start=1)
+    ours_s = time.perf_counter() - start
+    retarget_onto(scene, source_take, targets["Courtside, no IK"], ik=False, frame_start=1)
+
+    start = time.perf_counter()
+    src_map, dst_map = auto_map(take.skeleton), auto_map(rig)
+    for chain, bones in dst_map.chains.items():
+        for s_bone, t_bone in zip(src_map.bones(chain), bones):
+            constraint = theirs.pose.bones[t_bone].constraints.new('COPY_ROTATION')
+            constraint.target, constraint.subtarget = source, s_bone
+            if chain == "hips":
+                location = theirs.pose.bones[t_bone].constraints.new('COPY_LOCATION')
+                location.target, location.subtarget = source, s_bone
+    for obj in context.view_layer.objects:
+        obj.select_set(obj == theirs)
+    context.view_layer.objects.active = theirs
+    bpy.ops.object.mode_set(mode='POSE')
+    bpy.ops.pose.select_all(action='SELECT')
+    bpy.ops.nla.bake(frame_start=1, frame_end=take.frames, only_selected=False, visual_keying=True,
+                     clear_constraints=True, bake_types={'POSE'})
+    bpy.ops.object.mode_set(mode='OBJECT')
+    theirs_s = time.perf_counter() - start
+
+    # Limb bones, and the bones that leave their parent off its axis, where a bone's roll shows.
+    pairs = LIMBS + [("hips", f"{s}_upper_leg") for s in ("left", "right")] + \
+        [(f"{s}_shoulder", f"{s}_upper_arm") for s in ("left", "right")]
+    src_vec = _bone_vectors(take, src_map, pairs)
+    legs = [f"{s}_upper_leg" for s in ("left", "right")]
+    top = take.world()[1][:, [take.skeleton.index(src_map.chains[c][0]) for c in legs], 2].mean(axis=1)
+    out = {"frames": take.frames, "bones": len(rig), "courtside_s": ours_s, "constraints_s": theirs_s,
+           "ratio": theirs_s / ours_s, "leg_ratio": result.leg_ratio}
+    for name, obj in targets.items():
+        back = take_from_armature(scene, obj)
+        back_map = auto_map(back.skeleton)
+        limbs = _angles(src_vec[:, :len(LIMBS)], _bone_vectors(back, back_map, pairs)[:, :len(LIMBS)])
+        off_axis = _angles(src_vec[:, len(LIMBS):], _bone_vectors(back, back_map, pairs)[:, len(LIMBS):])
+        top_t = back.world()[1][:, [back.skeleton.index(back_map.chains[c][0]) for c in legs], 2].mean(axis=1)
+        out[name] = {"limb_deg": [float(np.median(limbs)), float(limbs.max())],
+                     "off_axis_deg": [float(np.median(off_axis)), float(off_axis.max())],
+                     "hips_height_ratio": float(np.mean(top_t / top))}
+    return out
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--seconds", type=float, default=14.0, help="length of the showcase (default: all of it)")
     parser.add_argument("--json", type=Path, help="also write the numbers here")
+    parser.add_argument("--blender", action="store_true", help="instead: 1,800 frames onto a 60-bone rig, "
+                        "Courtside's route against Copy Rotation constraints + nla.bake (the bpy module)")
     args = parser.parse_args(argv)
+    if args.blender:
+        bundle = load_bundle(shipped_folder("models") / "default.npz")
+        take = synthesize(bundle, load_control_preset("showcase"), 60.0, None, skeleton_for_bundle(bundle)).take
+        row = blender_comparison(take)
+        print(json.dumps(row, indent=2))
+        if args.json:
+            args.json.write_text(json.dumps(row, indent=2) + "\n")
+        return 0
     bundle = load_bundle(shipped_folder("models") / "default.npz")
     take = synthesize(bundle, load_control_preset("showcase"), args.seconds, None, skeleton_for_bundle(bundle)).take
     rigs = dict(TARGETS, rigify_metarig=rigify_metarig)

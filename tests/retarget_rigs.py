@@ -70,7 +70,7 @@ def humanoid(names: dict, spine: int, neck: int, *, arm_down_deg: float = 0.0, s
         joints.append((n["shoulder"], chest, at[f"{cmu_side}Shoulder"] + [0, 0, lift], None))
         joints.append((n["upper_arm"], n["shoulder"], pivot, None))
         joints.append((n["forearm"], n["upper_arm"], arm(at[f"{cmu_side}ForeArm"]), None))
-        hand_end = at[f"{cmu_side}FingerBase"]
+        hand_end = at[f"{cmu_side}HandIndex1"]  # (CMU's FingerBase sits on the wrist)
         joints.append((n["hand"], n["forearm"], arm(at[f"{cmu_side}Hand"]),
                        quat.rotate(turn, hand_end - at[f"{cmu_side}Hand"])))
         if twist:

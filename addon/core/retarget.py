@@ -100,12 +100,23 @@ class _Body:
             if np.linalg.norm(self.rest[ahead] - self.rest[joint]) > 1e-6:
                 return self._unit(self.rest[ahead] - self.rest[joint])
             ahead = self.next.get(ahead)
-        for child in sk.children(joint):
-            if np.linalg.norm(sk.offsets[child]) > 1e-6:
-                return self._unit(sk.offsets[child])
+        reach = self._first_reach(joint)
+        if reach is not None:
+            return self._unit(reach)
         if not np.isnan(sk.tails[joint, 0]) and np.linalg.norm(sk.tails[joint]) > 1e-6:
             return self._unit(sk.tails[joint])
         return self._unit(sk.offsets[joint])
+
+    def _first_reach(self, joint: int):
+        """The offset of the first child away from `joint`, looking below children of no length
+        (CMU's LeftFingerBase sits on the wrist: its LeftHandIndex1 says where the hand points)."""
+        for child in self.skeleton.children(joint):
+            if np.linalg.norm(self.skeleton.offsets[child]) > 1e-6:
+                return self.rest[child] - self.rest[joint]
+            deeper = self._first_reach(child)
+            if deeper is not None:
+                return self.rest[child] - self.rest[joint] + deeper
+        return None
 
     def legs_top(self, pos: np.ndarray) -> np.ndarray:
         """(F, 3) the midpoint of the upper legs' joints in a pose."""
