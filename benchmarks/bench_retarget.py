@@ -215,13 +215,56 @@ def blender_comparison(take) -> dict:
     return out
 
 
+def contact_sheets(take, folder: Path, cells: int = 4) -> list[Path]:
+    """A Workbench contact sheet of the take on each rig (jobs.preview: the generated mannequin, the ball),
+    and of the source, as <folder>/retarget_<rig>.png."""
+    import bpy
+
+    from addon.blender.data.convert import new_armature
+    from addon.blender.jobs.bake import bake_take
+    from addon.blender.jobs.preview import render_contact_sheet
+    from addon.blender.jobs.retarget import retarget_onto
+
+    rigs = dict(TARGETS, rigify_metarig=rigify_metarig)
+    frames = np.linspace(take.frames * 0.15, take.frames * 0.8, cells).round().astype(int)  # dribble .. stand
+    written = []
+    for name in ["source"] + list(rigs):
+        bpy.ops.wm.read_factory_settings(use_empty=True)
+        shown = None
+        if name == "rigify_metarig":
+            rigify_metarig()  # (from an empty scene itself)
+            shown = bpy.context.active_object
+        context, scene = bpy.context, bpy.context.scene
+        scene.frame_start, scene.frame_end = 1, take.frames
+        source = new_armature(context, take.skeleton, "CMU")
+        bake_take(scene, source, take, frame_start=1, ball=name == "source")  # one ball: the one shown
+        if name == "source":
+            shown = source
+        else:
+            shown = shown or new_armature(context, rigs[name](), name)
+            source.hide_render = True
+            retarget_onto(scene, take, shown, frame_start=1)
+        path = folder / f"retarget_{name}.png"
+        render_contact_sheet(scene, shown, path, frames, fps=take.fps, labels=take.labels, cell=(240, 300))
+        written.append(path)
+    return written
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--seconds", type=float, default=14.0, help="length of the showcase (default: all of it)")
     parser.add_argument("--json", type=Path, help="also write the numbers here")
     parser.add_argument("--blender", action="store_true", help="instead: 1,800 frames onto a 60-bone rig, "
                         "Courtside's route against Copy Rotation constraints + nla.bake (the bpy module)")
+    parser.add_argument("--sheets", type=Path, metavar="DIR", help="instead: a contact sheet of the take on each "
+                        "rig (Workbench, the bpy module) as DIR/retarget_<rig>.png")
     args = parser.parse_args(argv)
+    if args.sheets:
+        bundle = load_bundle(shipped_folder("models") / "default.npz")
+        take = synthesize(bundle, load_control_preset("showcase"), args.seconds, None, skeleton_for_bundle(bundle)).take
+        for path in contact_sheets(take, args.sheets):
+            print(path)
+        return 0
     if args.blender:
         bundle = load_bundle(shipped_folder("models") / "default.npz")
         take = synthesize(bundle, load_control_preset("showcase"), 60.0, None, skeleton_for_bundle(bundle)).take

@@ -158,3 +158,17 @@ def test_bad_targets_name_what_is_missing(showcase):
     del partial.chains["right_hand"]
     with pytest.raises(CourtsideError, match="right_hand"):
         retarget(showcase, unreal_rig(), target_map=partial)
+
+
+def test_root_motion_moves_the_root_and_keeps_the_world(showcase):
+    from addon.core.retarget import with_root_motion
+
+    out = retarget(showcase, unreal_rig()).take
+    moved = with_root_motion(out)
+    root, pelvis = out.skeleton.index("root"), out.skeleton.index("pelvis")
+    body = [j for j in range(len(out.skeleton)) if j != root]  # the root bone itself now travels
+    np.testing.assert_allclose(moved.world()[1][:, body], out.world()[1][:, body], atol=1e-12)
+    np.testing.assert_array_equal(moved.translations[:, pelvis], np.broadcast_to(out.skeleton.offsets[pelvis],
+                                                                                 (out.frames, 3)))
+    assert np.ptp(moved.translations[:, root, :2], axis=0).max() > 0.2
+    assert with_root_motion(showcase) is showcase  # the hips are the root already

@@ -46,8 +46,13 @@ def test_retarget_take_bakes_what_core_computes(armature):
     baked = take_data.take_from_armature(bpy.context.scene, target, strips[0])
     expected = retarget(take_data.take_from_armature(bpy.context.scene, source), target_skeleton(target)).take
     assert baked.frames == expected.frames
-    names = [baked.skeleton.index(n) for n in expected.skeleton.names]
-    np.testing.assert_allclose(baked.world()[1][:, names], expected.world()[1], atol=1e-4)
+    # The body as core computes it; the root bone carries the pelvis's motion (root motion).
+    names = [baked.skeleton.index(n) for n in expected.skeleton.names if n != "root"]
+    body = [expected.skeleton.index(n) for n in expected.skeleton.names if n != "root"]
+    np.testing.assert_allclose(baked.world()[1][:, names], expected.world()[1][:, body], atol=1e-4)
+    root = baked.world()[1][:, baked.skeleton.index("root")]
+    np.testing.assert_allclose(root, expected.world()[1][:, expected.skeleton.index("pelvis")]
+                               - expected.skeleton.offsets[expected.skeleton.index("pelvis")], atol=1e-4)
 
 
 def test_retarget_onto_rigify_human_metarig(armature):

@@ -23,7 +23,7 @@ arm proportions), the ball moves onto the palm instead, faded in and out around 
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -322,6 +322,25 @@ def retarget(take: Take, target: Skeleton, target_map: BoneMap | None = None, so
     return Retargeted(out, ratio, foot_goals, palm_goals, ball_offsets, palms, source_map, target_map)
 
 
+def with_root_motion(take: Take) -> Take:
+    """The take with the motion of hips that hang under a still root bone (Unreal's `root`, which the
+    map leaves out) handed to that root, the world pose unchanged: the engines' root motion, and
+    what a BVH can hold (it moves only roots). Raises a CourtsideError when a joint deeper down moves."""
+    parents = take.skeleton.parents
+    moved = np.abs(take.translations - take.skeleton.offsets).max(axis=(0, 2)) > 1e-9
+    moved = [int(j) for j in np.flatnonzero(moved) if parents[j] >= 0]
+    if not moved:
+        return take
+    hips = moved[0]
+    root = int(parents[hips])
+    if len(moved) > 1 or parents[root] >= 0:
+        raise CourtsideError(f"take '{take.name}': joints below the root's child move; only roots can carry motion")
+    translations = take.translations.copy()
+    translations[:, root] += quat.rotate(take.rotations[:, root], take.translations[:, hips] - take.skeleton.offsets[hips])
+    translations[:, hips] = take.skeleton.offsets[hips]
+    return replace(take, translations=translations)
+
+
 def _ball_correction(miss: np.ndarray, fps: float) -> np.ndarray:
     """(F, 3) the shift that puts a held ball on the palm where the IK fell short, `miss` (F, 2, 3)
     palm - goal per hand (NaN: not holding), faded in and out over BALL_BLEND_S around each hold."""
@@ -354,4 +373,4 @@ def _reach(w, pos, chain, goal, on, bend_axis) -> bool:
     return True
 
 
-__all__ = ["Retargeted", "retarget", "CONTACT_ON", "MAX_LEG_RATIO"]
+__all__ = ["Retargeted", "retarget", "with_root_motion", "CONTACT_ON", "MAX_LEG_RATIO"]

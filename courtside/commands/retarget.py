@@ -21,7 +21,7 @@ from addon.core.clip import clip_from_bvh
 from addon.core.contacts import CONTACT_BONES, ContactSettings, ball_contacts, body_points, foot_contacts
 from addon.core.errors import CourtsideError
 from addon.core.library import load_clip, prepare_clip
-from addon.core.retarget import retarget
+from addon.core.retarget import retarget, with_root_motion
 from addon.core.retarget_map import read_bone_map
 from addon.core.skeleton import Skeleton
 from addon.core.take import Take
@@ -71,13 +71,14 @@ def _run(args) -> int:
         target = read_target(target_path, args.armature)
         bone_map = read_bone_map(args.map) if args.map else None
         result = retarget(take, target, bone_map, foot_ik=not args.no_ik, hand_ik=not args.no_ik)
+        moved = with_root_motion(result.take)  # a BVH moves only its roots
         if out.suffix.lower() == ".bvh":
-            write_motion_bvh(out, target, result.take.rotations, _root_motion(result.take), result.take.ball,
-                             result.take.fps)
+            root = int(np.flatnonzero(target.parents < 0)[0])
+            write_motion_bvh(out, target, moved.rotations, moved.translations[:, root], moved.ball, moved.fps)
         else:
             from addon.exporters.usd_skel import write_usd
 
-            write_usd(out, [result.take], overwrite=args.overwrite)
+            write_usd(out, [moved], overwrite=args.overwrite)
     except CourtsideError as exc:
         return _fail(str(exc))
     if not args.quiet:
@@ -87,22 +88,6 @@ def _run(args) -> int:
         held = np.isfinite(result.palm_goals[..., 0]).sum()
         print(f"  {planted} planted foot frames pinned, {held} hand frames holding the ball")
     return 0
-
-
-def _root_motion(take: Take) -> np.ndarray:
-    """The root's translation (F, 3) for a BVH, which moves only roots: hips that move under a
-    still root bone (Unreal's `root`) hand their motion to it, the world pose unchanged."""
-    parents = take.skeleton.parents
-    root = int(np.flatnonzero(parents < 0)[0])
-    moved = np.flatnonzero(np.abs(take.translations - take.skeleton.offsets).max(axis=(0, 2)) > 1e-9)
-    moved = [int(j) for j in moved if parents[j] >= 0]
-    if not moved:
-        return take.translations[:, root]
-    if len(moved) > 1 or parents[moved[0]] != root:
-        raise CourtsideError("a BVH moves only its root: write this take as USD instead")
-    hips = moved[0]
-    shift = quat.rotate(take.rotations[:, root], take.translations[:, hips] - take.skeleton.offsets[hips])
-    return take.translations[:, root] + shift
 
 
 # -- reading ------------------------------------------------------------------------------------------

@@ -10,7 +10,7 @@ other units) keeps its Action and NLA as they were.
 from __future__ import annotations
 
 from ...core.errors import CourtsideError
-from ...core.retarget import Retargeted, retarget
+from ...core.retarget import Retargeted, retarget, with_root_motion
 from ...core.retarget_map import BoneMap, auto_map
 from ...core.skeleton import Skeleton
 from ...core.take import Take
@@ -32,9 +32,11 @@ def automatic_map(armature) -> BoneMap:
 
 def retarget_onto(scene, take: Take, target, bone_map: BoneMap | None = None, *, ik: bool = True,
                   name: str | None = None, **bake_options) -> tuple[Retargeted, BakeResult]:
-    """Retarget `take` onto the armature `target` and bake it there (bake_take's options)."""
+    """Retarget `take` onto the armature `target` and bake it there (bake_take's options); hips under a
+    still root bone hand their motion to it (root motion, `core.retarget.with_root_motion`)."""
     result = retarget(take, target_skeleton(target), bone_map, foot_ik=ik, hand_ik=ik)
-    baked = bake_take(scene, target, result.take, name=name or f"{take.name}_retarget", **bake_options)
+    baked = bake_take(scene, target, with_root_motion(result.take), name=name or f"{take.name}_retarget",
+                      **bake_options)
     return result, baked
 
 
