@@ -10,7 +10,7 @@ from addon.core.retarget import CONTACT_ON, retarget
 from addon.core.retarget_map import auto_map
 from addon.core.skeleton import Skeleton
 
-from retarget_rigs import TARGETS, biped_rig, blender_rig, cmu_skeleton, humanoid, MIXAMO, rolled_rest, unreal_rig
+from retarget_rigs import MIXAMO, TARGETS, biped_rig, blender_rig, humanoid, rolled_rest, unreal_rig
 
 LIMB_BONES = [(f"{side}_{a}", f"{side}_{b}") for side in ("left", "right")
               for a, b in (("upper_arm", "forearm"), ("forearm", "hand"), ("upper_leg", "lower_leg"),

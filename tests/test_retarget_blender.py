@@ -13,7 +13,7 @@ from addon.blender.jobs.retarget import target_skeleton  # noqa: E402
 from addon.blender.ops import retarget_ops  # noqa: E402
 from addon.core.retarget import retarget  # noqa: E402
 
-from blender_fixtures import CLIP, armature, library, registered  # noqa: E402,F401
+from blender_fixtures import armature, library, registered  # noqa: E402,F401
 from retarget_rigs import unreal_rig  # noqa: E402
 
 

@@ -89,7 +89,7 @@ def test_bone_map_preset_that_leaves_chains_empty(takes, tmp_path, capsys):
 
 def test_blend_rig_through_blender(takes, tmp_path):
     """A .blend with two armatures (bones from the Unreal-named test rig, rolled; one in centimetres),
-    read by Blender: the one picked is retargeted onto, the centimetre one refused."""
+    read by Blender: the one picked is retargeted onto, the centimetre one refused; the same rig as FBX."""
     rig = unreal_rig()
     blend = tmp_path / "rig.blend"
     heads = rig.rest_positions().tolist()
@@ -107,14 +107,18 @@ for name, scale in (("Rig", 1.0), ("RigCm", 100.0)):
         if p >= 0: b.parent = arm.edit_bones[names[p]]
     bpy.ops.object.mode_set(mode="OBJECT")
 bpy.ops.wm.save_as_mainfile(filepath={str(blend)!r})
+for obj in bpy.data.objects:
+    obj.select_set(obj.name == "Rig")
+bpy.ops.export_scene.fbx(filepath={str(blend.with_suffix(".fbx"))!r}, use_selection=True, object_types={{'ARMATURE'}},
+                         add_leaf_bones=False)
 """
     made = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=300)
     assert blend.is_file(), made.stderr[-2000:]
     out = tmp_path / "out.bvh"
 
-    def retarget(*extra):
+    def retarget(*extra, rig=blend):
         return subprocess.run([sys.executable, "-m", "courtside", "retarget", "--take", str(takes[0]), "--target",
-                               str(blend), "--out", str(out), *extra], cwd=REPO, capture_output=True, text=True,
+                               str(rig), "--out", str(out), *extra], cwd=REPO, capture_output=True, text=True,
                               timeout=300)
 
     run = retarget()
@@ -125,3 +129,8 @@ bpy.ops.wm.save_as_mainfile(filepath={str(blend)!r})
     assert run.returncode == 0, run.stderr[-2000:]
     clip = load_clip(out, use_sidecar=False, remove_tpose=False)
     assert sorted(clip.skeleton.names) == sorted(rig.names)
+    assert "leg ratio 1.080" in run.stdout
+    out.unlink()
+    run = retarget(rig=blend.with_suffix(".fbx"))  # the same armature through Blender's FBX importer
+    assert run.returncode == 0 and "leg ratio 1.080" in run.stdout, run.stderr[-2000:]
+    assert sorted(load_clip(out, use_sidecar=False, remove_tpose=False).skeleton.names) == sorted(rig.names)

@@ -2,11 +2,10 @@
 them: Rigify DEF- / ORG- bones and FK controls, Mixamo, the Unreal mannequin, 3ds Max Biped."""
 import json
 
-import numpy as np
 import pytest
 
 from addon.core.errors import CourtsideError
-from addon.core.retarget_map import BoneMap, auto_map, bone_map_from_json, read_bone_map, save_bone_map
+from addon.core.retarget_map import BoneMap, auto_map, read_bone_map, save_bone_map
 from addon.core.roles import classify, detect_roles, mirror_name
 from addon.core.skeleton import Skeleton
 
@@ -152,4 +151,4 @@ def test_check_against_names_missing_chains_and_absent_bones():
                 ).check_against(skeleton)
     with pytest.raises(CourtsideError, match="does not have: hand_x"):
         BoneMap("x", {**auto_map(skeleton).chains, "left_hand": ["hand_x"]}).check_against(skeleton)
-    assert np.all(auto_map(skeleton).check_against(skeleton).missing() == [])
+    assert auto_map(skeleton).check_against(skeleton).missing() == []
