@@ -134,3 +134,16 @@ bpy.ops.export_scene.fbx(filepath={str(blend.with_suffix(".fbx"))!r}, use_select
     run = retarget(rig=blend.with_suffix(".fbx"))  # the same armature through Blender's FBX importer
     assert run.returncode == 0 and "leg ratio 1.080" in run.stdout, run.stderr[-2000:]
     assert sorted(load_clip(out, use_sidecar=False, remove_tpose=False).skeleton.names) == sorted(rig.names)
+    baked = tmp_path / "baked.blend"
+    run = subprocess.run([sys.executable, "-m", "courtside", "retarget", "--take", str(takes[0]), "--target",
+                          str(blend), "--armature", "Rig", "--out", str(baked)], cwd=REPO, capture_output=True,
+                         text=True, timeout=300)
+    assert run.returncode == 0 and "baked onto 'Rig'" in run.stdout, run.stderr[-2000:]
+    check = subprocess.run([sys.executable, "-c", f"""
+import bpy
+bpy.ops.wm.open_mainfile(filepath={str(baked)!r})
+rig = bpy.data.objects["Rig"]
+print("STRIPS", [s.action.name for t in rig.animation_data.nla_tracks for s in t.strips])
+print("UNTOUCHED", bpy.data.objects["RigCm"].animation_data is None)
+"""], capture_output=True, text=True, timeout=300)
+    assert "STRIPS ['" in check.stdout and "UNTOUCHED True" in check.stdout, check.stdout[-2000:] + check.stderr[-2000:]

@@ -32,13 +32,14 @@ NAME = "retarget"
 HELP = "Move a take (BVH or Courtside USD) onto another humanoid rig (BVH, .blend or .fbx armature)"
 TAKE_SUFFIXES = (".bvh", ".usd", ".usda", ".usdc")
 TARGET_SUFFIXES = (".bvh", ".blend", ".fbx")
-OUT_SUFFIXES = (".bvh", ".usd", ".usda", ".usdc")
+OUT_SUFFIXES = (".bvh", ".usd", ".usda", ".usdc", ".blend")
 
 
 def add_arguments(parser):
     parser.add_argument("--take", required=True, metavar="FILE", help="the take: a .bvh or a Courtside .usd export")
     parser.add_argument("--target", required=True, metavar="RIG", help="the rig: a .bvh, or a .blend / .fbx armature")
-    parser.add_argument("--out", required=True, metavar="FILE", help="where to write: .bvh or .usda / .usdc")
+    parser.add_argument("--out", required=True, metavar="FILE", help="where to write: .bvh, .usda / .usdc, or .blend "
+                        "(a .blend / .fbx target with the take baked onto its armature: an Action and an NLA strip)")
     parser.add_argument("--armature", metavar="NAME", help="the armature object in a .blend / .fbx with several")
     parser.add_argument("--map", metavar="PRESET.json", help="a bone map preset for the target (default: automatic)")
     parser.add_argument("--variant", metavar="NAME", help="the take's variant in a USD file with several")
@@ -66,10 +67,14 @@ def _run(args) -> int:
             return _fail(f"{what} must be one of {', '.join(suffixes)}: {path}", 2)
     if out.exists() and not args.overwrite:
         return _fail(f"{out} exists (--overwrite to replace it)", 2)
+    if out.suffix.lower() == ".blend" and target_path.suffix.lower() == ".bvh":
+        return _fail("--out .blend bakes onto the target's armature: give a .blend or .fbx --target", 2)
     try:
         take = read_take(take_path, args.variant)
         target = read_target(target_path, args.armature)
         bone_map = read_bone_map(args.map) if args.map else None
+        if out.suffix.lower() == ".blend":
+            return _bake_into_blend(args, take, target_path, bone_map, out)
         result = retarget(take, target, bone_map, foot_ik=not args.no_ik, hand_ik=not args.no_ik)
         moved = with_root_motion(result.take)  # a BVH moves only its roots
         if out.suffix.lower() == ".bvh":
@@ -87,6 +92,25 @@ def _run(args) -> int:
         planted = np.isfinite(result.foot_goals[..., 0]).sum()
         held = np.isfinite(result.palm_goals[..., 0]).sum()
         print(f"  {planted} planted foot frames pinned, {held} hand frames holding the ball")
+    return 0
+
+
+def _bake_into_blend(args, take: Take, target_path: Path, bone_map, out: Path) -> int:
+    """The take baked onto the armature `read_target` left in Blender (an Action and a Courtside NLA
+    strip, jobs.retarget), saved as `out`."""
+    import bpy
+
+    from addon.blender.jobs.retarget import retarget_onto
+
+    from ..blender_session import ensure_registered, save_blend
+
+    ensure_registered()
+    armature = bpy.data.objects[_picked_armature(target_path, args.armature)]
+    result, baked = retarget_onto(bpy.context.scene, take, armature, bone_map, ik=not args.no_ik)
+    save_blend(out)
+    if not args.quiet:
+        print(f"{out}: '{take.name}' baked onto '{armature.name}' as '{baked.action.name}' (frames "
+              f"{baked.frame_start}-{baked.frame_end:g}), leg ratio {result.leg_ratio:.3f}")
     return 0
 
 
@@ -191,14 +215,20 @@ def _armature_skeleton(path: Path, armature: str | None) -> Skeleton:
                 bpy.ops.import_scene.fbx(filepath=str(path))
     except RuntimeError as exc:
         raise CourtsideError(f"Blender cannot read the file ({report_text(exc)})", path) from None
-    rigs = [o for o in bpy.data.objects if o.type == "ARMATURE"]
+    obj = bpy.data.objects[_picked_armature(path, armature)]
+    bones = obj.data.bones
+    return armature_skeleton(obj, [bones[i].name for i in bone_order(bones)])
+
+
+def _picked_armature(path: Path, armature: str | None) -> str:
+    """The name of the armature to use in the file Blender has open: `armature`, or the only one."""
+    import bpy
+
+    rigs = [o.name for o in bpy.data.objects if o.type == "ARMATURE"]
     if armature is not None:
-        rigs = [o for o in rigs if o.name == armature]
-        if not rigs:
+        if armature not in rigs:
             raise CourtsideError(f"no armature named '{armature}'", path)
+        return armature
     if len(rigs) != 1:
-        found = ", ".join(o.name for o in rigs) or "none"
-        raise CourtsideError(f"pick the armature with --armature (armatures: {found})", path)
-    bones = rigs[0].data.bones
-    names = [bones[i].name for i in bone_order(bones)]
-    return armature_skeleton(rigs[0], names)
+        raise CourtsideError(f"pick the armature with --armature (armatures: {', '.join(rigs) or 'none'})", path)
+    return rigs[0]
