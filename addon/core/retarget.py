@@ -246,44 +246,82 @@ def _transfer(src: _Body, dst: _Body, w_src: np.ndarray):
     return w, mapped
 
 
+class PoseTransfer:
+    """The rotation transfer and proportion scaling of one skeleton onto another, pose by pose: what
+    `retarget` does before its IK, and what a live session runs on every tick (maps: detected from the
+    names unless given; the same refusals as `retarget`)."""
+
+    def __init__(self, source: Skeleton, target: Skeleton, target_map: BoneMap | None = None,
+                 source_map: BoneMap | None = None):
+        self.source, self.target = source, target
+        self.source_map = (source_map or auto_map(source, "source")).check_against(source, "the take's skeleton")
+        self.target_map = (target_map or auto_map(target, "target")).check_against(target, "the target")
+        self.src, self.dst = _Body(source, self.source_map), _Body(target, self.target_map)
+        self.ratio = self.dst.leg_length / self.src.leg_length
+        if not 1.0 / MAX_LEG_RATIO <= self.ratio <= MAX_LEG_RATIO:
+            raise CourtsideError(f"the target's legs are {self.dst.leg_length:.4g} long against the take's "
+                                 f"{self.src.leg_length:.4g} m: the rig is in other units (scale it to metres)")
+        # Unmapped bones: the source's rotation for a bone of the same name (fingers, hip joints), else rest.
+        self.same = [(j, source.index(n)) for j, n in enumerate(target.names) if n in source.names]
+
+    def origin(self, source_positions: np.ndarray, floor: float = 0.0) -> np.ndarray:
+        """The point on the floor under the source's hips in the first pose, which scaling keeps."""
+        hips = source_positions[0, self.src.one["hips"]]
+        return np.array([hips[0], hips[1], floor])
+
+    def scaled(self, points: np.ndarray, origin: np.ndarray, lift: float = 0.0) -> np.ndarray:
+        """Source points scaled by the leg ratio about `origin` raised by `lift`."""
+        base = origin + np.array([0.0, 0.0, lift])
+        return base + self.ratio * (points - base)
+
+    def scaled_ball(self, ball: np.ndarray, origin: np.ndarray) -> np.ndarray:
+        """The ball's centre scaled about its resting height (a bounce stays on the floor)."""
+        return self.scaled(ball, origin, BALL_RADIUS_M)
+
+    def world(self, rotations: np.ndarray, w_src: np.ndarray, p_src: np.ndarray, origin: np.ndarray):
+        """The target's world rotations (F, J, 4) from the source's local `rotations` and world pose
+        (w_src, p_src), which bones are mapped, the unmapped bones' local rotations, and where the
+        hips joint goes (F, 3) so that the top of the legs follows the source's, scaled."""
+        frames, joints = len(w_src), len(self.target)
+        w, mapped = _transfer(self.src, self.dst, w_src)
+        unmapped_local = np.broadcast_to(quat.identity(), (frames, joints, 4)).copy()
+        for j, s in self.same:
+            unmapped_local[:, j] = rotations[:, s]
+        _inherit(w, mapped, self.target.parents, unmapped_local)
+        hips_s, hips_t = self.src.one["hips"], self.dst.one["hips"]
+        # The top of the legs (the upper legs' midpoint) follows the source's, scaled: rigs place their
+        # hips joint at other heights above it (Rigify's metarig: 10 cm higher than CMU's).
+        provisional = _pose(self.target, w, hips_t, p_src[:, hips_s])[2]
+        hips_pos = p_src[:, hips_s] + self.scaled(self.src.legs_top(p_src), origin) - self.dst.legs_top(provisional)
+        return w, mapped, unmapped_local, hips_pos
+
+    def pose(self, rotations: np.ndarray, translations: np.ndarray, origin: np.ndarray):
+        """The target's local rotations (F, J, 4), translations (F, J, 3) and world positions for source
+        poses (local rotations and translations), without the contact IK."""
+        w_src, p_src = forward_kinematics(self.source.parents, rotations, translations)
+        w, _, _, hips_pos = self.world(rotations, w_src, p_src, origin)
+        return _pose(self.target, w, self.dst.one["hips"], hips_pos)
+
+
 def retarget(take: Take, target: Skeleton, target_map: BoneMap | None = None, source_map: BoneMap | None = None,
              *, foot_ik: bool = True, hand_ik: bool = True, floor: float = 0.0) -> Retargeted:
     """The take on `target` (maps: detected from the names unless given). Raises a CourtsideError
     naming the missing chains when either skeleton is not a humanoid the maps cover, and one naming
     both leg lengths when the skeletons are in different units."""
     take.validate()
-    source_map = (source_map or auto_map(take.skeleton, "source")).check_against(take.skeleton, "the take's skeleton")
-    target_map = (target_map or auto_map(target, "target")).check_against(target, "the target")
-    src, dst = _Body(take.skeleton, source_map), _Body(target, target_map)
-    ratio = dst.leg_length / src.leg_length
-    if not 1.0 / MAX_LEG_RATIO <= ratio <= MAX_LEG_RATIO:
-        raise CourtsideError(f"the target's legs are {dst.leg_length:.4g} long against the take's "
-                             f"{src.leg_length:.4g} m: the rig is in other units (scale it to metres)")
+    transfer = PoseTransfer(take.skeleton, target, target_map, source_map)
+    src, dst, ratio = transfer.src, transfer.dst, transfer.ratio
     w_src, p_src = take.world()
-    frames, joints = take.frames, len(target)
-    w, mapped = _transfer(src, dst, w_src)
-    # Unmapped bones: the source's rotation for a bone of the same name (fingers, hip joints), else rest.
-    unmapped_local = np.broadcast_to(quat.identity(), (frames, joints, 4)).copy()
-    same = [(j, take.skeleton.index(n)) for j, n in enumerate(target.names) if n in take.skeleton.names]
-    for j, s in same:
-        unmapped_local[:, j] = take.rotations[:, s]
-    _inherit(w, mapped, target.parents, unmapped_local)
+    frames = take.frames
+    origin = transfer.origin(p_src, floor)
 
-    # The hips' path (and the ball's, and the pins) scaled about the take's start on the floor.
-    hips_s = src.one["hips"]
-    origin = np.array([p_src[0, hips_s, 0], p_src[0, hips_s, 1], floor])
+    def scaled(points):
+        return transfer.scaled(points, origin)
 
-    def scaled(points, lift=0.0):
-        base = origin + np.array([0.0, 0.0, lift])
-        return base + ratio * (points - base)
-
+    w, mapped, unmapped_local, hips_pos = transfer.world(take.rotations, w_src, p_src, origin)
     hips_t = dst.one["hips"]
-    # The top of the legs (the upper legs' midpoint) follows the source's, scaled: rigs place their
-    # hips joint at other heights above it (Rigify's metarig: 10 cm higher than CMU's).
-    provisional = _pose(target, w, hips_t, p_src[:, hips_s])[2]
-    hips_pos = p_src[:, hips_s] + scaled(src.legs_top(p_src)) - dst.legs_top(provisional)
     _, _, pos = _pose(target, w, hips_t, hips_pos)
-    ball = None if take.ball is None else scaled(take.ball, BALL_RADIUS_M)
+    ball = None if take.ball is None else transfer.scaled_ball(take.ball, origin)
     contacts = np.zeros((frames, len(CONTACT_BONES))) if take.contacts is None else np.asarray(take.contacts)
     right = quat.rotate(w[:, hips_t], -np.broadcast_to(dst.lateral, (frames, 3)))
     foot_goals = np.full((frames, 2, 3), np.nan)
@@ -319,7 +357,8 @@ def retarget(take: Take, target: Skeleton, target_map: BoneMap | None = None, so
         ball = ball + _ball_correction(palms - palm_goals, take.fps)
     out = Take(name=take.name, skeleton=target, rotations=local, translations=translations, fps=take.fps,
                ball=ball, contacts=take.contacts, phases=take.phases, labels=take.labels).validate()
-    return Retargeted(out, ratio, foot_goals, palm_goals, ball_offsets, palms, source_map, target_map)
+    return Retargeted(out, ratio, foot_goals, palm_goals, ball_offsets, palms, transfer.source_map,
+                     transfer.target_map)
 
 
 def with_root_motion(take: Take) -> Take:
@@ -373,4 +412,4 @@ def _reach(w, pos, chain, goal, on, bend_axis) -> bool:
     return True
 
 
-__all__ = ["Retargeted", "retarget", "with_root_motion", "CONTACT_ON", "MAX_LEG_RATIO"]
+__all__ = ["PoseTransfer", "Retargeted", "retarget", "with_root_motion", "CONTACT_ON", "MAX_LEG_RATIO"]

@@ -21,6 +21,12 @@ character in a `core.take.TakeRecorder`; `jobs.bake.take_from_recording` turns i
 `stop()` restores each armature's Action, pose, rotation modes and the scene frame. The character's
 skeleton is the armature's rest (`data.armature.armature_skeleton`), checked against the network's own
 (`network_skeleton`, with the bundle's parents passed explicitly).
+
+An armature of another skeleton with a complete bone map (`Character.bone_map`, else the automatic map
+from the bone names) is driven through the retarget's transfer (`core.retarget.PoseTransfer`): each
+tick the controller's pose on the network's skeleton becomes the armature's (rest-relative world
+rotations, chains of other counts, the path scaled by the leg ratio about where it started), and its
+ball is scaled with it. The offline retarget's foot and hand IK is not run live.
 """
 from __future__ import annotations
 
@@ -37,11 +43,14 @@ from ...core.control_mapping import Controls, GamepadMapper, KeyboardMapper, nor
 from ...core.runtime.controller import Controller
 from ...core.errors import CourtsideError
 from ...core.features import FRAME_S
-from ...core.skeleton import Skeleton
+from ...core.retarget import PoseTransfer
+from ...core.retarget_map import BoneMap
+from ...core.runtime.rig import skeleton_for_bundle
+from ...core.skeleton import Skeleton, forward_kinematics
 from ...core.take import TakeRecorder
 from ..data import anim, control_rig
 from ..data.ball import new_ball
-from ..data.armature import armature_rest, armature_skeleton, skeleton_difference
+from ..data.armature import armature_rest, armature_skeleton, bone_order, skeleton_difference
 
 KEYBOARD, GAMEPAD, RIG = 'KEYBOARD', 'GAMEPAD', 'RIG'
 SHARED_BALL = "Courtside Live Ball"  # the one ball sphere of a shared-ball session
@@ -58,6 +67,7 @@ class Character:
     gamepad_slot: int = 0
     rig: object = None
     style: str | None = None
+    bone_map: BoneMap | None = None  # for an armature of another skeleton (None: the automatic map)
 
 
 @dataclass
@@ -128,13 +138,18 @@ class LiveSession:
                 raise CourtsideError(f"unknown control source '{c.source}' (one of {', '.join(SOURCES)})")
             if c.source == RIG and not control_rig.is_control_rig(c.rig):
                 raise CourtsideError(f"armature '{obj.name}' uses a Control Rig but none is set")
-        skeletons = [network_skeleton(c.armature, self.bundle) for c in self.characters]
-        self.skeleton = skeletons[0]
-        self._rest = [armature_rest(c.armature, names) for c in self.characters]
-        self._pose_order = []
-        for c in self.characters:
+        skeletons = [self._own_skeleton(c) for c in self.characters]
+        own = [sk for sk in skeletons if sk is not None]
+        self.skeleton = own[0] if own else skeleton_for_bundle(self.bundle)
+        # Armatures of other skeletons: the network's pose moved onto theirs (None: the network's own).
+        self._transfers = [None if sk is not None else self._transfer(c) for c, sk in zip(self.characters, skeletons)]
+        self._origins = [None] * len(self.characters)  # where each retargeted path is scaled about
+        self._rest, self._pose_order = [], []
+        for c, transfer in zip(self.characters, self._transfers):
+            bone_names = names if transfer is None else transfer.target.names
+            self._rest.append(armature_rest(c.armature, bone_names))
             pose_bones = c.armature.pose.bones
-            self._pose_order.append(np.array([pose_bones.find(n) for n in names]))
+            self._pose_order.append(np.array([pose_bones.find(n) for n in bone_names]))
         positions = self._start_positions()
         styles = [c.style or None for c in self.characters]
         with blas_threads.runtime():  # its warm-up steps too
@@ -169,6 +184,26 @@ class LiveSession:
         self.running = True
         self.status = self._describe_sources()
         return self
+
+    def _own_skeleton(self, character) -> Skeleton | None:
+        """The armature's skeleton when it is the network's, else None (checked by `_transfer`)."""
+        problem = skeleton_difference(character.armature, list(self.bundle.skeleton_names),
+                                      network_parents(self.bundle), "the network's")
+        return None if problem else network_skeleton(character.armature, self.bundle)
+
+    def _transfer(self, character) -> PoseTransfer:
+        """The pose transfer onto an armature of another skeleton; a CourtsideError naming the missing
+        bones and the bone map's missing roles when it has neither the network's skeleton nor a map."""
+        obj = character.armature
+        bones = obj.data.bones
+        try:  # every bone of the armature, parents first (as jobs.retarget's bake)
+            target = armature_skeleton(obj, [bones[i].name for i in bone_order(bones)])
+            return PoseTransfer(self.skeleton, target, character.bone_map)
+        except CourtsideError as why:
+            problem = skeleton_difference(obj, list(self.bundle.skeleton_names), network_parents(self.bundle),
+                                          "the network's")
+            raise CourtsideError(f"armature '{obj.name}' does not match the network's skeleton: {problem}; "
+                                 f"and it cannot be retargeted: {why}") from None
 
     def _start_positions(self):
         """Each character starts under its armature's origin; coinciding ones 1.5 m apart."""
@@ -280,8 +315,22 @@ class LiveSession:
 
     def _basis(self, i, rotations, roots):
         rest = self._rest[i]
-        return pose_basis(self.skeleton.parents, rotations, root_translations(self.skeleton, roots), rest.rotations,
-                          rest.heads, rest.world)
+        translations = root_translations(self.skeleton, roots)
+        transfer = self._transfers[i]
+        if transfer is None:
+            return pose_basis(self.skeleton.parents, rotations, translations, rest.rotations, rest.heads, rest.world)
+        if self._origins[i] is None:  # the first pose: its floor point under the hips stays put
+            self._origins[i] = transfer.origin(forward_kinematics(self.skeleton.parents, rotations, translations)[1])
+        rotations, translations, _ = transfer.pose(rotations, translations, self._origins[i])
+        return pose_basis(transfer.target.parents, rotations, translations, rest.rotations, rest.heads, rest.world)
+
+    def _ball(self, i, ball):
+        """Where character i's ball sphere goes: scaled with a retargeted body (a shared ball stays on
+        the network's court, which all characters share)."""
+        transfer = self._transfers[i]
+        if transfer is None or self.shared_ball:
+            return ball
+        return transfer.scaled_ball(ball, self._origins[i])
 
     def _write(self, results) -> None:
         for i, (c, r) in enumerate(zip(self.characters, results)):
@@ -301,7 +350,7 @@ class LiveSession:
             c.armature.update_tag()
             ball = self.balls[i]
             if ball is not None and np.isfinite(r.ball).all():
-                ball.location = [float(v) for v in r.ball]
+                ball.location = [float(v) for v in self._ball(i, np.asarray(r.ball, dtype=float))]
 
     # -- reporting --------------------------------------------------------------------------------------
     def mean_ms(self) -> tuple[float, float, float]:

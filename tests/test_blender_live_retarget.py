@@ -1,0 +1,98 @@
+"""A live session on armatures of other skeletons, driven through the bone map: Mixamo- and
+Unreal-named rigs (A-pose arms, rolled bones, other chain counts, longer legs) walk forward on the
+keyboard, and every bone points where the offline retarget (`core.retarget`, no IK) of the same
+recorded controller poses puts it."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+bpy = pytest.importorskip("bpy")
+
+from addon.blender.jobs import bake, live as live_session  # noqa: E402
+from addon.blender.jobs.live import Character, LiveSession  # noqa: E402
+from addon.blender.jobs.retarget import target_skeleton  # noqa: E402
+from addon.core.errors import CourtsideError  # noqa: E402
+from addon.core.retarget import retarget  # noqa: E402
+from addon.core.retarget_map import auto_map  # noqa: E402
+from addon.core.skeleton import Skeleton  # noqa: E402
+
+from blender_fixtures import bundle, registered  # noqa: E402,F401
+from retarget_rigs import mixamo_rig, unreal_rig  # noqa: E402
+from test_retarget_blender import _armature_from  # noqa: E402
+
+pytestmark = pytest.mark.blender
+
+TICKS = 30
+LIMBS = ("upper_arm", "forearm", "upper_leg", "lower_leg", "foot")
+HIPS = {"mixamo": "mixamorig:Hips", "unreal": "pelvis"}
+
+
+def world_heads(obj, names):
+    bpy.context.view_layer.update()
+    return np.array([tuple(obj.matrix_world @ obj.pose.bones[n].head) for n in names])
+
+
+def limb_pairs(bone_map):
+    """(bone, the joint its bone points at) for the mapped limbs of both sides."""
+    pairs = []
+    for side in ("left", "right"):
+        chain = [bone_map.bones(f"{side}_{p}")[0] for p in LIMBS + ("toe",)]
+        arm = [bone_map.bones(f"{side}_{p}")[0] for p in ("upper_arm", "forearm", "hand")]
+        pairs += list(zip(arm, arm[1:])) + list(zip(chain[2:], chain[3:]))
+    return pairs
+
+
+def ancestry(skeleton, joint):
+    """The joint and every joint above it."""
+    out = [joint]
+    while skeleton.parents[out[-1]] >= 0:
+        out.append(int(skeleton.parents[out[-1]]))
+    return out
+
+
+def unit(v):
+    return v / np.linalg.norm(v, axis=-1, keepdims=True)
+
+
+@pytest.mark.parametrize("rig", ["mixamo", "unreal"])
+def test_live_session_drives_a_rig_of_another_skeleton(bundle, rig):
+    target = _armature_from({"mixamo": mixamo_rig, "unreal": unreal_rig}[rig](), f"Live {rig}")
+    skeleton = target_skeleton(target)
+    bone_map = auto_map(skeleton)
+    names = skeleton.names
+    session = LiveSession(bundle, [Character(target, bone_map=bone_map)]).start()
+    start = world_heads(target, [HIPS[rig]])[0]
+    session.pressed.add("W")
+    session.recording = True
+    for _ in range(TICKS):
+        session.tick(live_session.STEP_S)
+    heads = world_heads(target, names)
+    assert np.isfinite(heads).all()
+    assert heads[names.index(HIPS[rig])][0] - start[0] > 0.5  # 1 s of W: forward (+x)
+    ball = np.array(bpy.data.objects[f"{target.name} Live Ball"].location)
+    assert np.isfinite(ball).all() and ball[2] > 0.0
+    print(f"\nlive onto {rig} ({len(names)} bones): {session.describe_timing()}")
+
+    # The offline retarget of the recorded controller poses, without the contact IK.
+    take = bake.take_from_recording(session, 0, "live")
+    expected = retarget(take, skeleton, bone_map, foot_ik=False, hand_ik=False).take.world()[1][-1]
+    pairs = [(names.index(a), names.index(b)) for a, b in limb_pairs(bone_map)]
+    live_dirs = unit(np.array([heads[b] - heads[a] for a, b in pairs]))
+    offline_dirs = unit(np.array([expected[b] - expected[a] for a, b in pairs]))
+    np.testing.assert_allclose(live_dirs, offline_dirs, atol=1e-4)
+    # The whole body about its hips (the scaling origin is the first live pose, the take's is its first
+    # frame: with a leg ratio other than 1 the paths differ by a constant, and a still root bone with them).
+    hips = names.index(HIPS[rig])
+    body = [j for j in range(len(names)) if hips in ancestry(skeleton, j)]
+    np.testing.assert_allclose(heads[body] - heads[hips], expected[body] - expected[hips], atol=1e-4)
+    session.stop()
+
+
+def test_an_armature_without_the_networks_skeleton_or_a_bone_map_is_refused(bundle):
+    torso = Skeleton(["Hips", "Spine", "Head", "LeftArm", "LeftForeArm", "LeftHand"], [-1, 0, 1, 1, 3, 4],
+                     [[0, 0, 1], [0, 0, 0.3], [0, 0, 0.3], [0.2, 0, 0], [0, 0, -0.3], [0, 0, -0.25]])
+    target = _armature_from(torso, "Torso")
+    with pytest.raises(CourtsideError, match="does not match the network's skeleton.*lacks.*left_upper_leg"):
+        LiveSession(bundle, [target]).start()
+    assert target.animation_data is None
