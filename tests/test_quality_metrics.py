@@ -3,8 +3,12 @@ import math
 
 import numpy as np
 import pytest
+from conftest import copy_clips
 
+from addon.core.analysis import analyze_clip
 from addon.core.evaluation import metrics
+from addon.core.evaluation.motion import motion_from_analysis, posture_measures
+from addon.core.library import load_clip
 
 FPS = 30.0
 
@@ -80,25 +84,77 @@ def test_midair_reversal_counts_a_ball_turning_in_the_air_not_a_floor_bounce():
     assert tops.tolist() == [45]
 
 
-def test_tpose_frames_need_both_arms_level_for_longer_than_the_minimum():
-    frames = 30
+def _direction(elevation_deg: float, splay_deg: float, side: int) -> np.ndarray:
+    """A unit upper arm `elevation_deg` above horizontal, `splay_deg` out to its side (root frame)."""
+    e, a = math.radians(elevation_deg), math.radians(splay_deg)
+    return np.array([math.cos(e) * math.cos(a), side * math.cos(e) * math.sin(a), math.sin(e)])
+
+
+def test_arm_angles_of_known_directions():
+    arms = np.stack([_direction(10.0, 80.0, 1), _direction(-20.0, 30.0, -1)])[None]
+    assert metrics.arm_elevations(arms)[0] == pytest.approx([10.0, 20.0])
+    assert metrics.arm_splays(arms)[0] == pytest.approx([80.0, 30.0])
+    across = np.stack([_direction(0.0, 30.0, -1), _direction(0.0, 30.0, 1)])[None]  # each arm across the chest
+    assert metrics.arm_splays(across)[0] == pytest.approx([-30.0, -30.0])
+
+
+def test_tpose_needs_both_arms_level_out_to_the_sides_for_the_minimum_time():
+    frames = 60
     arms = np.zeros((frames, 2, 3))
-    arms[..., 2] = -1.0  # arms hanging down
-    level = np.array([1.0, 0.0, math.tan(math.radians(10.0))])  # 10 degrees above horizontal
-    arms[5:20] = level  # 15 frames = 0.5 s > 0.3 s
-    arms[22:27] = level  # 5 frames = 0.17 s: too short
+    arms[:] = [0.0, 0.0, -1.0]  # hanging down
+    sideways = np.stack([_direction(10.0, 85.0, 1), _direction(-10.0, 85.0, -1)])
+    held = int(math.ceil(metrics.TPOSE_MIN_S * FPS))
+    arms[5:5 + held] = sideways  # exactly the minimum: flagged
+    arms[30:30 + held - 1] = sideways  # one frame short: not
     mask = metrics.tpose_frames(arms, FPS)
-    assert np.flatnonzero(mask).tolist() == list(range(5, 20))
-    assert metrics.arm_elevations(arms)[5] == pytest.approx([10.0, 10.0])
-    assert metrics.longest_run((metrics.arm_elevations(arms) < 15.0).all(axis=1)) == 15
-    arms[10, 1] = [1.0, 0.0, math.tan(math.radians(20.0))]  # one arm 20 degrees up breaks the run
-    assert not metrics.tpose_frames(arms, FPS)[5:20].all()
+    assert np.flatnonzero(mask).tolist() == list(range(5, 5 + held))
+    # Both upper arms level but in front (a shot's set point or follow-through) or behind: not.
+    for splay in (10.0, 40.0, 140.0, 170.0):
+        level = np.zeros((frames, 2, 3))
+        level[:] = np.stack([_direction(0.0, splay, 1), _direction(0.0, splay, -1)])
+        assert not metrics.tpose_frames(level, FPS).any(), splay
+    level[:] = np.stack([_direction(0.0, 50.0, 1), _direction(0.0, 130.0, -1)])
+    assert metrics.tpose_frames(level, FPS).all()
+    # One arm out to the side, the other hanging: not.
+    one = arms.copy()
+    one[:, 1] = [0.0, 0.0, -1.0]
+    assert not metrics.tpose_frames(one, FPS).any()
+    # Raised 30 degrees (beyond TPOSE_ARM_DEG) breaks it.
+    raised = arms.copy()
+    raised[10, 0] = _direction(30.0, 85.0, 1)
+    assert not metrics.tpose_frames(raised, FPS)[5:5 + held].any()
 
 
-def test_crouch_collapse_and_shot_form():
-    hips = np.array([1.0, 0.7, 0.55, 0.5])
-    assert metrics.crouch_collapse(hips, 1.0).tolist() == [False, False, True, True]
-    assert metrics.crouch_collapse(hips, 1.0, [False, False, True, False]).tolist() == [False, False, False, True]
+def test_bend_and_tilt_angles_of_known_chains():
+    a, b = np.array([[0.0, 0.0, 1.0]]), np.array([[0.0, 0.0, 0.5]])
+    assert metrics.bend_angles(a, b, np.array([[0.0, 0.0, 0.0]])) == pytest.approx([0.0], abs=1e-6)
+    assert metrics.bend_angles(a, b, np.array([[0.5, 0.0, 0.5]])) == pytest.approx([90.0])
+    assert metrics.bend_angles(a, b, np.array([[0.0, 0.5, 0.5 - 0.5 * math.sqrt(3)]])) == pytest.approx([30.0])
+    assert metrics.tilt_from_vertical(b, np.array([[0.5, 0.0, 1.0]])) == pytest.approx([45.0])
+    assert metrics.tilt_from_vertical(b, a) == pytest.approx([0.0], abs=1e-6)
+
+
+def test_crouch_collapse_from_low_hips_or_a_long_stooped_crouch():
+    frames = 150
+    upright, knees_straight = np.full(frames, 10.0), np.full((frames, 2), 20.0)
+    hips = np.ones(frames)
+    hips[[2, 3]] = [0.55, 0.5]
+    low = metrics.crouch_collapse(hips, 1.0, upright, knees_straight, FPS)
+    assert np.flatnonzero(low).tolist() == [2, 3]
+    asked = np.zeros(frames, dtype=bool)
+    asked[2] = True
+    assert np.flatnonzero(metrics.crouch_collapse(hips, 1.0, upright, knees_straight, FPS, asked)).tolist() == [3]
+    # A stooped crouch (trunk 50 degrees, both knees 60) held 2.5 s flags; held 1.5 s it does not.
+    tilt, knees = upright.copy(), knees_straight.copy()
+    tilt[0:75], knees[0:75] = 50.0, 60.0
+    tilt[100:145], knees[100:145] = 50.0, 60.0
+    mask = metrics.crouch_collapse(np.ones(frames), 1.0, tilt, knees, FPS)
+    assert np.flatnonzero(mask).tolist() == list(range(75))
+    knees[0:75, 1] = 30.0  # one knee straighter than STOOP_KNEE_DEG: not stooped
+    assert not metrics.crouch_collapse(np.ones(frames), 1.0, tilt, knees, FPS).any()
+
+
+def test_shot_form():
     frames = 31
     palms = np.full((frames, 2), 1.2)
     palms[25:28] = 1.8
@@ -144,3 +200,15 @@ def test_seed_diversity_and_nearest_distances():
     query, reference = rng.normal(size=(50, 6)), rng.normal(size=(80, 6))
     brute = np.linalg.norm(query[:, None] - reference[None], axis=-1).min(axis=1)
     assert metrics.nearest_distances(query, reference, chunk=7) == pytest.approx(brute, abs=1e-9)
+
+
+def test_no_cmu_clip_is_t_pose_like_or_crouch_collapsed(cmu, tmp_path):
+    """The checks are calibrated beyond the mocap: every CMU clip, read and measured as synthesis
+    is, passes both (docs/evaluation.md gives its margins)."""
+    clips = sorted(copy_clips(cmu, tmp_path / "cmu").glob("*.bvh"))
+    assert len(clips) >= 16
+    for path in clips:
+        measures = posture_measures(motion_from_analysis(analyze_clip(load_clip(path, use_sidecar=False))))
+        assert measures["tpose_pct"] == 0, path.stem
+        assert measures["crouch_pct"] == 0, path.stem
+        assert measures["stooped_s"] <= metrics.STOOP_MAX_S, path.stem

@@ -13,9 +13,14 @@ import numpy as np
 from ..contacts import FLOOR_PERCENTILE
 from ..runtime.metrics import REACHED, SMOOTH_FRAMES, foot_skating
 
-TPOSE_ARM_DEG = 15.0  # both upper arms this close to horizontal ...
-TPOSE_MIN_S = 0.3  # ... for longer than this: a T-pose-like posture
+# Posture checks, calibrated on the 16 CMU clips (docs/evaluation.md gives the mocap's own numbers).
+TPOSE_ARM_DEG = 25.0  # both upper arms this close to horizontal ...
+TPOSE_SIDEWAYS_DEG = 45.0  # ... and this close to straight out to the side, seen from above ...
+TPOSE_MIN_S = 0.25  # ... for at least this long: a T-pose-like posture
 CROUCH_FRACTION = 0.6  # hips below this share of the standing hips height: a collapsed crouch
+STOOP_TRUNK_DEG = 40.0  # hips-to-neck this far from vertical ...
+STOOP_KNEE_DEG = 45.0  # ... with both knees bent this far ...
+STOOP_MAX_S = 2.0  # ... held longer than this is a crouch collapse (CMU holds one 1.43 s at most)
 REVERSAL_DROP_M = 0.02  # a mid-air low point counts when the ball fell and rose at least this much ...
 REVERSAL_WINDOW_S = 0.3  # ... within this either side of it
 STEP_MIN_SPEED = 0.3  # m/s: a change of the commanded velocity at least this large is a move step
@@ -162,16 +167,47 @@ def arm_elevations(upper_arms: np.ndarray) -> np.ndarray:
     return np.abs(np.degrees(np.arcsin(np.clip(unit[..., 2], -1.0, 1.0))))
 
 
+def arm_splays(upper_arms: np.ndarray) -> np.ndarray:
+    """(F, 2) the heading (degrees) of the left and right upper arms (F, 2, 3, root frame: x forward,
+    y left) seen from above: 0 straight ahead, 90 straight out to its own side, < 0 across the body."""
+    outward = upper_arms[..., 1] * np.array([1.0, -1.0])
+    return np.degrees(np.arctan2(outward, upper_arms[..., 0]))
+
+
 def tpose_frames(upper_arms: np.ndarray, fps: float) -> np.ndarray:
-    """(F,) bool: T-pose-like frames, both upper arms (F, 2, 3) direction vectors within
-    TPOSE_ARM_DEG of horizontal for more than TPOSE_MIN_S."""
-    level = (arm_elevations(upper_arms) < TPOSE_ARM_DEG).all(axis=1)
-    return runs_longer_than(level, int(math.floor(TPOSE_MIN_S * fps)))
+    """(F,) bool: T-pose-like frames, both upper arms (F, 2, 3, root frame, left then right) within
+    TPOSE_ARM_DEG of horizontal and within TPOSE_SIDEWAYS_DEG of straight out to the side, for at
+    least TPOSE_MIN_S. Arms held level in front (a shot's set point or follow-through) or behind do
+    not count."""
+    sideways = np.abs(arm_splays(upper_arms) - 90.0) <= TPOSE_SIDEWAYS_DEG
+    out = (arm_elevations(upper_arms) < TPOSE_ARM_DEG) & sideways
+    return runs_longer_than(out.all(axis=1), int(math.ceil(TPOSE_MIN_S * fps)) - 1)
 
 
-def crouch_collapse(hips_height: np.ndarray, standing_hips: float, crouch_asked=None) -> np.ndarray:
-    """(F,) bool: hips below CROUCH_FRACTION of the standing hips height where no crouch is asked."""
+def bend_angles(a: np.ndarray, b: np.ndarray, c: np.ndarray) -> np.ndarray:
+    """Degrees the chain a-b-c bends at b: 0 straight (a knee's or an elbow's flexion)."""
+    u, v = b - a, c - b
+    cos = (u * v).sum(-1) / np.maximum(np.linalg.norm(u, axis=-1) * np.linalg.norm(v, axis=-1), 1e-12)
+    return np.degrees(np.arccos(np.clip(cos, -1.0, 1.0)))
+
+
+def tilt_from_vertical(lower: np.ndarray, upper: np.ndarray) -> np.ndarray:
+    """Degrees the segment lower -> upper leans from straight up (the trunk's pitch or roll)."""
+    d = upper - lower
+    return np.degrees(np.arccos(np.clip(d[..., 2] / np.maximum(np.linalg.norm(d, axis=-1), 1e-12), -1.0, 1.0)))
+
+
+def stooped(trunk_tilt: np.ndarray, knee_flexion: np.ndarray) -> np.ndarray:
+    """(F,) bool: trunk leaning STOOP_TRUNK_DEG or more with both knees (F, 2) bent STOOP_KNEE_DEG."""
+    return (trunk_tilt > STOOP_TRUNK_DEG) & (knee_flexion.min(axis=1) > STOOP_KNEE_DEG)
+
+
+def crouch_collapse(hips_height: np.ndarray, standing_hips: float, trunk_tilt: np.ndarray,
+                    knee_flexion: np.ndarray, fps: float, crouch_asked=None) -> np.ndarray:
+    """(F,) bool where no crouch is asked: hips below CROUCH_FRACTION of the standing hips height,
+    or a stooped crouch (`stooped`) held longer than STOOP_MAX_S."""
     low = hips_height < CROUCH_FRACTION * standing_hips
+    low |= runs_longer_than(stooped(trunk_tilt, knee_flexion), int(math.floor(STOOP_MAX_S * fps)))
     return low if crouch_asked is None else low & ~np.asarray(crouch_asked, dtype=bool)
 
 

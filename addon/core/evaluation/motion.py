@@ -162,10 +162,42 @@ def _neck(roles: dict) -> str:
     return "neck" if "neck" in roles else "head"
 
 
+@dataclass
+class Posture:
+    """What the posture checks look at, per frame."""
+
+    upper_arms: np.ndarray  # (F, 2, 3) shoulder to elbow in the root frame, left then right
+    trunk_tilt: np.ndarray  # (F,) degrees hips-to-neck leans from vertical
+    knee_flexion: np.ndarray  # (F, 2) degrees
+
+
+def posture(m: Motion) -> Posture:
+    frames = np.arange(m.frames)
+    arms = np.stack([m.joint(f"{s}_forearm") - m.joint(f"{s}_upper_arm") for s in SIDES], axis=1)
+    knees = np.stack([metrics.bend_angles(m.joint(f"{s}_upper_leg"), m.joint(f"{s}_lower_leg"), m.joint(f"{s}_foot"))
+                      for s in SIDES], axis=1)
+    return Posture(m.root.dirs_to_local(frames, arms), metrics.tilt_from_vertical(m.joint("hips"), m.joint(_neck(m.roles))),
+                   knees)
+
+
+def posture_measures(m: Motion) -> dict:
+    """The T-pose-like and crouch-collapse checks and their margins."""
+    p = posture(m)
+    level = (metrics.arm_elevations(p.upper_arms) < metrics.TPOSE_ARM_DEG).all(axis=1)
+    splay = metrics.arm_splays(p.upper_arms).min(axis=1)
+    crouch = metrics.crouch_collapse(m.hips_heights, m.standing_hips, p.trunk_tilt, p.knee_flexion, m.fps)
+    return {"tpose_pct": 100 * float(metrics.tpose_frames(p.upper_arms, m.fps).mean()),
+            "arms_level_deg": float(metrics.arm_elevations(p.upper_arms).max(axis=1).min()),
+            "arms_level_s": metrics.longest_run(level) / m.fps,
+            "arms_splay_deg": float(splay[level].max()) if level.any() else float("nan"),
+            "crouch_pct": 100 * float(crouch.mean()),
+            "lowest_hips_ratio": float(m.hips_heights.min() / m.standing_hips),
+            "stooped_s": metrics.longest_run(metrics.stooped(p.trunk_tilt, p.knee_flexion)) / m.fps}
+
+
 def body_measures(m: Motion, ref: Reference | None) -> dict:
     """Feet, smoothness, skeleton and posture checks of one motion."""
     jerk = metrics.jerk(m.positions, m.fps)
-    arms = np.stack([m.joint(f"{s}_forearm") - m.joint(f"{s}_upper_arm") for s in SIDES], axis=1)
     rest = ref.rest_heights if ref is not None else metrics.planted_heights(m.foot_heights, m.planted)
     out = {"skating_m_s": metrics.skating(m.feet, m.foot_heights, m.fps),
            "penetration_cm": 100 * metrics.penetration(m.foot_heights),
@@ -173,12 +205,7 @@ def body_measures(m: Motion, ref: Reference | None) -> dict:
            "planted_toe_cm": 100 * float(np.nanmean(metrics.planted_heights(m.foot_heights, m.planted))),
            "jerk": float(jerk.mean()), "jerk_peak": float(np.percentile(jerk, 99)),
            "bone_length_var_pct": 100 * metrics.bone_length_variation(m.positions, m.parents),
-           "tpose_pct": 100 * float(metrics.tpose_frames(arms, m.fps).mean()),
-           "arms_level_deg": float(metrics.arm_elevations(arms).max(axis=1).min()),
-           "arms_level_s": metrics.longest_run((metrics.arm_elevations(arms) < metrics.TPOSE_ARM_DEG).all(axis=1))
-           / m.fps,
-           "crouch_pct": 100 * float(metrics.crouch_collapse(m.hips_heights, m.standing_hips).mean()),
-           "lowest_hips_ratio": float(m.hips_heights.min() / m.standing_hips)}
+           **posture_measures(m)}
     if ref is not None:
         out["jerk_ratio"] = out["jerk"] / ref.jerk
         out["jerk_peak_ratio"] = out["jerk_peak"] / ref.jerk_peak
