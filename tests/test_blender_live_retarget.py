@@ -96,3 +96,19 @@ def test_an_armature_without_the_networks_skeleton_or_a_bone_map_is_refused(bund
     with pytest.raises(CourtsideError, match="does not match the network's skeleton.*lacks.*left_upper_leg"):
         LiveSession(bundle, [target]).start()
     assert target.animation_data is None
+
+
+def test_start_live_hands_the_retarget_panels_rows_to_the_session():
+    from addon.blender.ops import live_ops
+    from addon.blender.ops.retarget_ops import bone_map_of, set_rows
+
+    target = _armature_from(mixamo_rig(), "Live rows")
+    for obj in bpy.context.scene.objects:
+        obj.select_set(obj == target)
+    bpy.context.view_layer.objects.active = target
+    (plain,) = live_ops.characters_from_context(bpy.context)
+    assert plain.bone_map is None  # no rows: the session maps the bone names itself
+    edited = auto_map(target_skeleton(target))
+    set_rows(target, edited)
+    (character,) = live_ops.characters_from_context(bpy.context)
+    assert character.bone_map is not None and character.bone_map.chains == bone_map_of(target).chains

@@ -48,14 +48,21 @@ def _armatures(context):
 
 
 def characters_from_context(context) -> list[Character]:
+    from .retarget_ops import bone_map_of  # noqa: PLC0415 - retarget_ops -> bake_ops -> this module
+
     out = []
     for obj in _armatures(context):
+        # The rows the user set in the Retarget panel drive a character of another skeleton;
+        # without rows the session maps it from the bone names itself.
+        retarget = getattr(obj, "courtside_retarget", None)
+        bone_map = bone_map_of(obj) if retarget is not None and len(retarget.rows) else None
         live = getattr(obj, "courtside_live", None)
         if live is None:
-            out.append(Character(obj))
+            out.append(Character(obj, bone_map=bone_map))
             continue
         style = live.style if live.style not in ("", "NONE") else None
-        out.append(Character(obj, source=live.source, gamepad_slot=live.gamepad_slot, rig=live.rig, style=style))
+        out.append(Character(obj, source=live.source, gamepad_slot=live.gamepad_slot, rig=live.rig, style=style,
+                             bone_map=bone_map))
     return out
 
 
