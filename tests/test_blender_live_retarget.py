@@ -112,3 +112,22 @@ def test_start_live_hands_the_retarget_panels_rows_to_the_session():
     set_rows(target, edited)
     (character,) = live_ops.characters_from_context(bpy.context)
     assert character.bone_map is not None and character.bone_map.chains == bone_map_of(target).chains
+
+
+def test_a_retargeted_live_recording_bakes_onto_the_users_armature(bundle):
+    target = _armature_from(mixamo_rig(), "Live bake")
+    session = LiveSession(bundle, [Character(target)]).start()
+    assert session.retargeted_map(0) is not None
+    session.pressed.add("W")
+    session.recording = True
+    for _ in range(TICKS):
+        session.tick(live_session.STEP_S)
+    session.stop()
+    from addon.blender.ops import live_ops
+    live_ops._state.update(session=None, last=session, stop=False)  # as the modal operator leaves it
+    assert bpy.ops.courtside.bake_recording() == {'FINISHED'}
+    strips = target.animation_data.nla_tracks["Courtside"].strips
+    fps = bpy.context.scene.render.fps / bpy.context.scene.render.fps_base
+    seconds = (strips[0].frame_end - strips[0].frame_start + 1) / fps  # the strip plays at the scene's rate
+    assert len(strips) == 1 and seconds >= (TICKS - 1) / 30.0
+    assert strips[0].action.name.startswith(target.name)  # on the user's armature, not the network's

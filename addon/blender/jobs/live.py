@@ -191,6 +191,12 @@ class LiveSession:
                                       network_parents(self.bundle), "the network's")
         return None if problem else network_skeleton(character.armature, self.bundle)
 
+    def retargeted_map(self, i: int):
+        """The bone map character `i` is driven through, or None when it has the network's skeleton
+        (its recording is on the network's skeleton either way)."""
+        transfer = self._transfers[i]
+        return None if transfer is None else transfer.target_map
+
     def _transfer(self, character) -> PoseTransfer:
         """The pose transfer onto an armature of another skeleton; a CourtsideError naming the missing
         bones and the bone map's missing roles when it has neither the network's skeleton nor a map."""

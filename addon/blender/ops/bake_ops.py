@@ -20,6 +20,7 @@ from ..data import library, prefs, takes
 from ..data.control_rig import is_control_rig, scene_fps
 from ..data.network import scene_bundle
 from ..jobs import bake
+from ..jobs.retarget import retarget_onto
 from ..jobs.synthesis import synthesize_from_rig
 from . import live_ops
 from .reporting import reports_errors
@@ -168,7 +169,11 @@ class COURTSIDE_OT_bake_recording(bpy.types.Operator):
             options = bake_options(context, take)
             if options["frame_start"] is None and takes.courtside_track(armature) is None:
                 options["frame_start"] = session.start_frame  # where it was performed
-            result = bake.bake_take(context.scene, armature, take, **options)
+            bone_map = session.retargeted_map(i)
+            if bone_map is None:
+                result = bake.bake_take(context.scene, armature, take, **options)
+            else:  # performed on the network's skeleton, shown through the bone map: baked the same way
+                _, result = retarget_onto(context.scene, take, armature, bone_map, name=take.name, **options)
             _fit_scene_range(context.scene, result)
             done.append(result)
         if not done:
