@@ -96,6 +96,12 @@ def test_arm_angles_of_known_directions():
     assert metrics.arm_splays(arms)[0] == pytest.approx([80.0, 30.0])
     across = np.stack([_direction(0.0, 30.0, -1), _direction(0.0, 30.0, 1)])[None]  # each arm across the chest
     assert metrics.arm_splays(across)[0] == pytest.approx([-30.0, -30.0])
+    # From the T-pose direction (level, straight out): the left arm 10 up and 10 short of sideways
+    # is arccos(cos 10 * cos 10) away; the right arm 20 down and 60 short, farther: the frame's value.
+    assert metrics.tpose_deviation(arms)[0] == pytest.approx(math.degrees(math.acos(
+        math.cos(math.radians(20.0)) * math.cos(math.radians(60.0)))))
+    tpose = np.array([[[0.0, 2.0, 0.0], [0.0, -0.5, 0.0]]])
+    assert metrics.tpose_deviation(tpose) == pytest.approx([0.0], abs=1e-6)
 
 
 def test_tpose_needs_both_arms_level_out_to_the_sides_for_the_minimum_time():

@@ -52,7 +52,7 @@ ROWS = (
     ("tpose_pct", "T-pose-like frames", "% frames", ".2f"),
     ("arms_level_deg", "closest both upper arms came to level (worst run)", "deg", ".0f"),
     ("arms_level_s", "longest both arms level (worst)", "s", ".2f"),
-    ("arms_splay_deg", "arms level: widest to the side (worst)", "deg", ".0f"),
+    ("tpose_closest_deg", "closest both arms came to a T-pose (worst)", "deg", ".0f"),
     ("crouch_pct", "crouch-collapse frames", "% frames", ".2f"),
     ("lowest_hips_ratio", "lowest hips / standing hips (worst run)", "x", ".2f"),
     ("stooped_s", "longest stooped crouch (worst)", "s", ".2f"),
@@ -70,7 +70,7 @@ CHECKS = (
 )
 DETAIL = ("skating_m_s", "float_cm", "jerk_peak_ratio", "contact_gap_cm", "apex_gap_cm", "ball_in_leg_pct",
           "midair_reversals", "velocity_rmse_m_s", "facing_rmse_deg", "turn_error_deg", "t90_s", "travelled_m", "commanded_m",
-          "diversity_cm", "plausibility", "tpose_pct", "arms_splay_deg", "crouch_pct", "stooped_s",
+          "diversity_cm", "plausibility", "tpose_pct", "tpose_closest_deg", "crouch_pct", "stooped_s",
           "hands_above_head_cm", "knee_dip_cm")
 
 

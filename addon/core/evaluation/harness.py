@@ -104,7 +104,7 @@ def load_mocap(library, bundle, held_out_names=None) -> Mocap:
     per_clip = [{**body_measures(m, reference), **ball_measures(m)} for m in held]
     measures = _mean(per_clip)
     for key, pick in (("arms_level_deg", min), ("lowest_hips_ratio", min), ("arms_level_s", max),
-                      ("arms_splay_deg", max), ("stooped_s", max)):
+                      ("tpose_closest_deg", min), ("stooped_s", max)):
         measures[key] = float(pick(row[key] for row in per_clip))  # as the runs' summary: the worst clip
     train = np.concatenate(poses) if poses else None
     nearest = float("nan")
@@ -265,7 +265,7 @@ def summary(runs: list[Run], groups: dict) -> dict:
     out = dict(mean)
     # The margins of the posture checks: the worst run, not the mean.
     out.update({"arms_level_deg": worst("arms_level_deg", min), "lowest_hips_ratio": worst("lowest_hips_ratio", min),
-                "arms_level_s": worst("arms_level_s"), "arms_splay_deg": worst("arms_splay_deg"),
+                "arms_level_s": worst("arms_level_s"), "tpose_closest_deg": worst("tpose_closest_deg", min),
                 "stooped_s": worst("stooped_s"),
                 "tpose_pct_max": worst("tpose_pct"), "crouch_pct_max": worst("crouch_pct"),
                 "ball_in_leg_pct_max": worst("ball_in_leg_pct"), "midair_reversals_total": float(

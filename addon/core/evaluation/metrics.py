@@ -174,6 +174,13 @@ def arm_splays(upper_arms: np.ndarray) -> np.ndarray:
     return np.degrees(np.arctan2(outward, upper_arms[..., 0]))
 
 
+def tpose_deviation(upper_arms: np.ndarray) -> np.ndarray:
+    """(F,) degrees the farther of the two upper arms (F, 2, 3, root frame) is from its T-pose
+    direction, level and straight out to its own side (0: an exact T-pose)."""
+    unit = upper_arms / np.maximum(np.linalg.norm(upper_arms, axis=-1, keepdims=True), 1e-9)
+    return np.degrees(np.arccos(np.clip(unit[..., 1] * np.array([1.0, -1.0]), -1.0, 1.0))).max(axis=1)
+
+
 def tpose_frames(upper_arms: np.ndarray, fps: float) -> np.ndarray:
     """(F,) bool: T-pose-like frames, both upper arms (F, 2, 3, root frame, left then right) within
     TPOSE_ARM_DEG of horizontal and within TPOSE_SIDEWAYS_DEG of straight out to the side, for at

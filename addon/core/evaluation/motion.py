@@ -184,12 +184,11 @@ def posture_measures(m: Motion) -> dict:
     """The T-pose-like and crouch-collapse checks and their margins."""
     p = posture(m)
     level = (metrics.arm_elevations(p.upper_arms) < metrics.TPOSE_ARM_DEG).all(axis=1)
-    splay = metrics.arm_splays(p.upper_arms).min(axis=1)
     crouch = metrics.crouch_collapse(m.hips_heights, m.standing_hips, p.trunk_tilt, p.knee_flexion, m.fps)
     return {"tpose_pct": 100 * float(metrics.tpose_frames(p.upper_arms, m.fps).mean()),
             "arms_level_deg": float(metrics.arm_elevations(p.upper_arms).max(axis=1).min()),
             "arms_level_s": metrics.longest_run(level) / m.fps,
-            "arms_splay_deg": float(splay[level].max()) if level.any() else float("nan"),
+            "tpose_closest_deg": float(metrics.tpose_deviation(p.upper_arms).min()),
             "crouch_pct": 100 * float(crouch.mean()),
             "lowest_hips_ratio": float(m.hips_heights.min() / m.standing_hips),
             "stooped_s": metrics.longest_run(metrics.stooped(p.trunk_tilt, p.knee_flexion)) / m.fps}
