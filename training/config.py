@@ -10,11 +10,17 @@ import json
 from dataclasses import asdict, dataclass, fields
 from pathlib import Path
 
+ARCHITECTURES = ("lmp", "mann", "pfnn", "mlp")  # = addon.core.runtime.gating.ARCHITECTURES (no import: no numpy here)
+
 
 @dataclass
 class TrainConfig:
     dataset: str = ""  # the npz written by training.data.save_dataset
     out: str = "runs/courtside"  # run folder: config.json, checkpoint.pt, history.json, model.npz
+    # what blends the experts (addon/core/runtime/gating.py): lmp = gating network on the local
+    # phases; baselines: mann = gating network on foot contacts + trajectory velocity, pfnn = one
+    # global phase, Catmull-Rom over 4 experts, mlp = one expert
+    architecture: str = "lmp"
     # motion network: gating (phases -> 128 -> 128 -> K) and K experts (input -> 512 -> 512 -> output)
     experts: int = 8
     hidden: tuple = (512, 512)
@@ -69,6 +75,8 @@ class TrainConfig:
             out.append("device must be 'cpu' or 'cuda'")
         if self.restart_period < 1 or self.restart_mult < 1:
             out.append("restart_period and restart_mult must be >= 1")
+        if self.architecture not in ARCHITECTURES:
+            out.append(f"architecture must be one of {', '.join(ARCHITECTURES)} (it is {self.architecture!r})")
         return out
 
     def restart_ends(self) -> list[int]:
@@ -95,9 +103,9 @@ class TrainConfig:
     def describe(self) -> str:
         return "\n".join(f"  {k:<20} {v}" for k, v in self.to_json().items())
 
-    def architecture(self) -> dict:
+    def checkpoint_settings(self) -> dict:
         """The settings a checkpoint must share with the run that resumes it."""
-        keys = ("experts", "hidden", "gating_hidden", "control_hidden", "control_latent", "control_disc_hidden",
+        keys = ("architecture", "experts", "hidden", "gating_hidden", "control_hidden", "control_latent", "control_disc_hidden",
                 "batch_size", "control_batch_size", "epochs", "control_epochs", "restart_period", "restart_mult",
                 "seed")
         data = self.to_json()
@@ -121,6 +129,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--config", type=Path, help="JSON file of TrainConfig fields (flags override it)")
     parser.add_argument("--resume", action="store_true", help="continue the run in --out from its last checkpoint")
     parser.add_argument("--device", choices=("cpu", "cuda"), help="cpu (default) or cuda")
+    parser.add_argument("--architecture", choices=ARCHITECTURES,
+                        help="lmp (default: gating on the local phases) or a baseline: mann (gating on foot contacts "
+                             "+ trajectory velocity), pfnn (one global phase, 4 Catmull-Rom experts), mlp (one expert)")
     parser.add_argument("--epochs", type=int, help=f"motion network epochs (default {d.epochs} = 10+20+40)")
     parser.add_argument("--control-epochs", type=int, help=f"control model epochs (default {d.control_epochs})")
     parser.add_argument("--batch-size", type=int, help=f"sequences per step (default {d.batch_size})")
@@ -149,7 +160,7 @@ def config_from_args(args) -> TrainConfig:
             data = json.loads(Path(args.config).read_text(encoding="utf-8"))
         except (OSError, ValueError) as exc:
             raise ValueError(f"{args.config}: cannot read the configuration ({exc})") from None
-    flags = {"dataset": args.dataset, "device": args.device, "epochs": args.epochs,
+    flags = {"dataset": args.dataset, "device": args.device, "architecture": getattr(args, "architecture", None), "epochs": args.epochs,
              "control_epochs": args.control_epochs, "batch_size": args.batch_size, "lr": args.lr,
              "experts": args.experts, "hidden": args.hidden, "gating_hidden": args.gating_hidden,
              "dropout": args.dropout, "teacher_forcing": args.teacher_forcing, "seed": args.seed,

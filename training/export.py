@@ -15,6 +15,7 @@ import torch
 
 from addon.core.bundle import save_bundle
 from addon.core.features import FeatureLayout
+from addon.core.runtime import gating as arch
 
 from .config import TrainConfig
 from .data import Dataset
@@ -42,8 +43,9 @@ def _numpy(t: torch.Tensor) -> np.ndarray:
 
 
 def model_weights(model: MixtureOfExperts) -> dict:
+    """Gating layers (lmp, mann; pfnn and mlp have none) and the motion experts."""
     weights = {}
-    for i, layer in enumerate(model.gating.layers):
+    for i, layer in enumerate(getattr(model.gating, "layers", None) or []):
         weights[f"gating.{i}.weight"] = _numpy(layer.weight.t())
         weights[f"gating.{i}.bias"] = _numpy(layer.bias)
     for i, layer in enumerate(model.motion.layers):
@@ -83,12 +85,23 @@ def bundle_metadata(layout: FeatureLayout, config: TrainConfig, data: Dataset, m
     skeleton = dict(data.meta.get("skeleton") or {})
     skeleton.setdefault("names", list(layout.posture_bones))
     skeleton.setdefault("roles", {})
+    architecture = getattr(config, "architecture", arch.DEFAULT_ARCHITECTURE)
+    network = {"architecture": architecture, "experts": arch.experts_of(architecture, config.experts),
+               "hidden": list(config.hidden), "gating_hidden": list(config.gating_hidden), "activation": "elu",
+               "gating_output": "softmax",
+               "weights": "y = x @ W + b; motion W is (K, in, out), blended by the gating weights",
+               "gating_input": {"lmp": "the local phases (gating block 'phases')",
+                                "mann": "motion input columns: foot contacts (7 keys x 2), trajectory velocity "
+                                        "(13 keys x 2), normalised (addon.core.runtime.gating.mann_columns)",
+                                "pfnn": "no gating network: Catmull-Rom weights of 4 experts on the global phase "
+                                        "angle(left foot - right foot phase vector, current key)",
+                                "mlp": "no gating network: one expert"}[architecture]}
+    if not arch.uses_gating_network(architecture):
+        network["gating_hidden"], network["gating_output"] = [], "catmull-rom" if architecture == "pfnn" else "one"
     return {
         "layout": layout.to_json(),
         "skeleton": skeleton,
-        "network": {"experts": config.experts, "hidden": list(config.hidden),
-                    "gating_hidden": list(config.gating_hidden), "activation": "elu", "gating_output": "softmax",
-                    "weights": "y = x @ W + b; motion W is (K, in, out), blended by the gating weights"},
+        "network": network,
         "control_model": None if autoencoder is None else {
             "hidden": config.control_hidden, "latent": config.control_latent, "activation": "relu",
             "columns": "layout input block 'control', normalised with norm.x_mean / norm.x_std"},

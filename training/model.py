@@ -21,6 +21,7 @@ import torch.nn.functional as F
 from torch import nn
 
 from addon.core.features import KEYS, PAST_KEYS, PHASE_BLEND, PHASE_KEYS, FeatureLayout
+from addon.core.runtime import gating as arch
 
 
 def uniform_init_(weight: torch.Tensor, fan_in: int, fan_out: int) -> None:
@@ -114,6 +115,91 @@ class MixtureOfExperts(nn.Module):
 
     def forward(self, x: torch.Tensor, g: torch.Tensor) -> torch.Tensor:
         return self.motion(x, self.gating(g))
+
+
+# -- the baselines (addon/core/runtime/gating.py defines them; docs/evaluation.md compares them) ---------
+
+class InputGating(GatingNetwork):
+    """MANN: the gating network on columns of the normalised motion input (foot contacts, trajectory
+    velocity: `gating.mann_columns`), no phases."""
+
+    def __init__(self, columns, experts: int, hidden=(128, 128), dropout: float = 0.3):
+        super().__init__(len(columns), experts, hidden, dropout)
+        self.register_buffer("columns", torch.as_tensor(columns, dtype=torch.int64))
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:  # noqa: D102 - x is the motion input here
+        return super().forward(x[:, self.columns])
+
+
+def catmull_rom_weights(phase: torch.Tensor, points: int = arch.PFNN_CONTROL_POINTS) -> torch.Tensor:
+    """Torch twin of `gating.catmull_rom_weights`: (B,) phases -> (B, points) cyclic spline weights."""
+    p = torch.remainder(phase, 1.0) * points
+    k = torch.floor(p).clamp(max=points - 1)
+    t = p - k
+    t2, t3 = t * t, t * t * t
+    basis = torch.stack([-0.5 * t + t2 - 0.5 * t3, 1.0 - 2.5 * t2 + 1.5 * t3,
+                         0.5 * t + 2.0 * t2 - 1.5 * t3, -0.5 * t2 + 0.5 * t3], dim=-1)
+    index = torch.remainder(k.long()[:, None] + torch.arange(-1, 3, device=phase.device), points)
+    return torch.zeros(len(phase), points, dtype=phase.dtype, device=phase.device).scatter_add_(1, index, basis)
+
+
+class PhaseFunction(nn.Module):
+    """PFNN: the expert weights are the Catmull-Rom weights of one global phase, read from the
+    (normalised) gating input: the angle of left foot's phase vector - right foot's, current key."""
+
+    def __init__(self, layout: FeatureLayout, g_mean, g_std):
+        super().__init__()
+        cols = arch.pfnn_phase_columns(layout)
+        self.register_buffer("columns", torch.as_tensor(cols, dtype=torch.int64))
+        self.register_buffer("mean", torch.as_tensor(g_mean, dtype=torch.float32)[cols])
+        self.register_buffer("std", torch.as_tensor(g_std, dtype=torch.float32)[cols])
+
+    def phase(self, g: torch.Tensor) -> torch.Tensor:
+        raw = g[:, self.columns] * self.std + self.mean  # (B, 2 feet, 2)
+        v = raw[:, 0] - raw[:, 1]
+        return torch.remainder(torch.atan2(v[:, 0], v[:, 1]) / (2 * math.pi), 1.0)
+
+    def forward(self, g: torch.Tensor) -> torch.Tensor:
+        return catmull_rom_weights(self.phase(g))
+
+
+class BaselineNetwork(nn.Module):
+    """The motion network of `MixtureOfExperts` with the expert weights of another architecture:
+    `mann` (gating network on motion-input columns), `pfnn` (phase function), `mlp` (one expert)."""
+
+    def __init__(self, architecture: str, layout: FeatureLayout, g_mean, g_std, experts: int = 8,
+                 hidden=(512, 512), gating_hidden=(128, 128), dropout: float = 0.3):
+        super().__init__()
+        if architecture not in ("mann", "pfnn", "mlp"):
+            raise ValueError(f"unknown baseline architecture {architecture!r}")
+        self.architecture = architecture
+        experts = arch.experts_of(architecture, experts)
+        if architecture == "mann":
+            self.gating = InputGating(arch.mann_columns(layout), experts, gating_hidden, dropout)
+        elif architecture == "pfnn":
+            self.gating = PhaseFunction(layout, g_mean, g_std)
+        else:
+            self.gating = None
+        self.motion = MotionNetwork(layout.input_size, layout.output_size, experts, hidden, dropout)
+
+    def expert_weights(self, x: torch.Tensor, g: torch.Tensor) -> torch.Tensor:
+        if self.architecture == "mann":
+            return self.gating(x)
+        if self.architecture == "pfnn":
+            return self.gating(g)
+        return torch.ones(len(x), 1, dtype=x.dtype, device=x.device)
+
+    def forward(self, x: torch.Tensor, g: torch.Tensor) -> torch.Tensor:
+        return self.motion(x, self.expert_weights(x, g))
+
+
+def build_motion_model(config, layout: FeatureLayout, g_mean, g_std) -> nn.Module:
+    """The motion model of `config.architecture` (lmp: `MixtureOfExperts`, built exactly as before)."""
+    architecture = getattr(config, "architecture", arch.DEFAULT_ARCHITECTURE)
+    if architecture == "lmp":
+        return MixtureOfExperts.from_config(config, layout)
+    return BaselineNetwork(architecture, layout, g_mean, g_std, config.experts, config.hidden, config.gating_hidden,
+                           config.dropout)
 
 
 # -- the generative control model ------------------------------------------------------------------

@@ -39,7 +39,7 @@ from addon.core.errors import CourtsideError
 from .config import TrainConfig
 from .data import Dataset, load_dataset
 from .export import export_bundle
-from .model import (ControlAutoencoder, ControlDiscriminator, MixtureOfExperts, PhaseFeedback, SequenceUnroll,
+from .model import (ControlAutoencoder, ControlDiscriminator, PhaseFeedback, SequenceUnroll, build_motion_model,
                     discriminator_loss, generator_loss)
 
 CHECKPOINT = "checkpoint.pt"
@@ -438,7 +438,7 @@ def _train(config: TrainConfig, resume: bool) -> dict:
 
     torch.manual_seed(config.seed)
     tensors = Tensors(data, ctx.device)
-    model = MixtureOfExperts.from_config(config, data.layout).to(ctx.device)
+    model = build_motion_model(config, data.layout, data.g_mean, data.g_std).to(ctx.device)
     feedback = PhaseFeedback(data.layout, data.g_mean, data.g_std, data.y_mean, data.y_std).to(ctx.device)
     net = SequenceUnroll(model, feedback)
     if ctx.distributed:
@@ -546,9 +546,9 @@ def _resume_state(ctx, config, checkpoint_path: Path, data: Dataset, resume: boo
         else:
             print(f"warning: {note}", flush=True)
     saved = TrainConfig.from_json(state["config"])
-    if saved.architecture() != config.architecture():
-        diff = {k: (v, config.architecture()[k]) for k, v in saved.architecture().items()
-                if config.architecture()[k] != v}
+    if saved.checkpoint_settings() != config.checkpoint_settings():
+        diff = {k: (v, config.checkpoint_settings()[k]) for k, v in saved.checkpoint_settings().items()
+                if config.checkpoint_settings()[k] != v}
         raise CourtsideError(f"the checkpoint was made with other settings {diff} (saved, now); "
                              "use a new --out for a new run", checkpoint_path)
     if state["dataset_hash"] != data.hash:

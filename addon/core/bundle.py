@@ -5,6 +5,8 @@ read with `allow_pickle=False`; the metadata is UTF-8 JSON stored as a uint8 arr
 `__metadata__`. Every weight is stored so that a layer is `y = x @ W + b`:
 
     gating.{i}.weight   (in, out)        gating.{i}.bias   (out,)        phases -> expert weights
+                        (none in a pfnn or mlp bundle: metadata["network"]["architecture"],
+                        addon/core/runtime/gating.py)
     motion.{i}.weight   (K, in, out)     motion.{i}.bias   (K, out)      one matrix per expert
     control.encoder.{i}.weight / .bias, control.decoder.{i}.weight / .bias   (the control autoencoder)
     norm.x_mean, norm.x_std, norm.g_mean, norm.g_std, norm.y_mean, norm.y_std
@@ -30,6 +32,7 @@ import numpy as np
 from .atomic import write_atomic
 from .errors import CourtsideError
 from .features import FeatureLayout
+from .runtime.gating import ARCHITECTURES, architecture_of, experts_of, gating_input_size, uses_gating_network
 
 BUNDLE_FORMAT = "courtside-bundle"
 BUNDLE_VERSION = 1
@@ -378,6 +381,10 @@ def check_metadata(path, meta: dict) -> None:
         f.integers(network, "network.hidden", 1, MAX_UNITS)
         f.integers(network, "network.gating_hidden", 1, MAX_UNITS)
         f.get(network, "network.experts", int)
+        architecture = f.get(network, "network.architecture", str)
+        if architecture is not None and architecture not in ARCHITECTURES:
+            f.fail("network.architecture", f"names an unknown architecture {architecture[:40]!r} (this Courtside "
+                   f"runs {', '.join(ARCHITECTURES)})")
     dataset = f.get(meta, "dataset", dict)
     if dataset is not None:
         f.strings(dataset, "dataset.clips")
@@ -452,14 +459,23 @@ def _check(path, arrays: dict, meta: dict) -> FeatureLayout:
         if arrays[key].shape != (size,):
             fail(f"'{key}' has shape {arrays[key].shape}, expected ({size},)")
     gating, motion = _layers(arrays, "gating"), _layers(arrays, "motion")
-    if not gating or not motion:
-        fail("no gating or no motion network layers ('gating.0.weight', 'motion.0.weight')")
-    experts = _chain(fail, "gating", gating, layout.gating_size)
+    architecture = architecture_of(meta)
+    if uses_gating_network(architecture):
+        if not gating or not motion:
+            fail("no gating or no motion network layers ('gating.0.weight', 'motion.0.weight')")
+        experts = _chain(fail, "gating", gating, gating_input_size(architecture, layout))
+        source = "as the gating network gives"
+    else:  # pfnn: 4 experts blended by the phase function; mlp: one expert; no gating network
+        if gating:
+            fail(f"a '{architecture}' network has no gating network, but 'gating.0.weight' is there")
+        if not motion:
+            fail("no motion network layers ('motion.0.weight')")
+        experts, source = experts_of(architecture, 0), f"as a '{architecture}' network has"
     size = layout.input_size
     for i, (w, b) in enumerate(motion):
         if w.ndim != 3 or w.shape[0] != experts or w.shape[1] != size or w.shape[2] < 1:
             fail(f"'motion.{i}.weight' has shape {w.shape}, expected ({experts}, {size}, n) "
-                 f"({experts} experts, as the gating network gives)")
+                 f"({experts} experts, {source})")
         if b.shape != (experts, w.shape[2]):
             fail(f"'motion.{i}.bias' has shape {b.shape}, expected ({experts}, {w.shape[2]})")
         size = w.shape[2]

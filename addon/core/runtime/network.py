@@ -13,6 +13,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..bundle import Bundle
+from . import gating as arch
 
 
 class Runtime:
@@ -33,6 +34,10 @@ class Runtime:
 
     def __init__(self, bundle: Bundle):
         self.bundle = bundle
+        # what gives the expert weights (gating.py): lmp and mann a gating network (on the phases, on
+        # motion-input columns), pfnn the phase function of one global phase, mlp one expert
+        self.architecture = arch.architecture_of(bundle.metadata)
+        self.mann_columns = arch.mann_columns(bundle.layout) if self.architecture == "mann" else None
         # Gating layers with the bias as a last input row: [h, 1] @ [[W], [b]].
         self.gating = [np.ascontiguousarray(np.vstack([w, b[None]]), dtype=np.float32)
                        for w, b in bundle.layers("gating")]
@@ -93,16 +98,26 @@ class Runtime:
             h = out
         return h
 
-    def expert_weights(self, g_norm: np.ndarray) -> np.ndarray:
-        """(B, gating) normalised -> (B, K) softmax expert weights, float32."""
+    def expert_weights(self, g_norm: np.ndarray, x_norm: np.ndarray | None = None) -> np.ndarray:
+        """(B, gating) normalised -> (B, K) expert weights, float32 (a mann network reads x_norm)."""
         g_norm = np.asarray(g_norm, dtype=np.float32)
-        return self._gate(g_norm, self._workspace(len(g_norm))).copy()
+        if self.architecture == "lmp":
+            return self._gate(g_norm, self._workspace(len(g_norm))).copy()
+        return self._weights(x_norm, g_norm, self._workspace(len(g_norm))).copy()
+
+    def _weights(self, x_norm, g_norm, work: "_Workspace") -> np.ndarray:
+        """(B, K) expert weights of this architecture (lmp: `_gate` on the phases)."""
+        if self.architecture == "lmp":
+            return self._gate(g_norm, work)
+        if self.architecture == "mann":
+            return self._gate(np.asarray(x_norm, dtype=np.float32)[:, self.mann_columns], work)
+        return arch.fixed_weights(self.architecture, self.bundle.layout, np.asarray(g_norm) * self.g_std + self.g_mean)
 
     def forward(self, x_norm: np.ndarray, g_norm: np.ndarray) -> np.ndarray:
         """(B, inputs), (B, gating) normalised -> (B, outputs) normalised, float32."""
         rows = len(x_norm)
         work = self._workspace(rows)
-        weights = self._gate(g_norm, work)  # (B, K)
+        weights = self._weights(x_norm, g_norm, work)  # (B, K)
         h = work.inputs[0]
         h[:, :-1] = x_norm  # [x, 1]
         last = len(self.motion) - 1
@@ -143,7 +158,7 @@ class _Workspace:
             a[:, -1] = 1.0
             return a
 
-        self.gating_in = ones_column(runtime.gating[0].shape[0] - 1)
+        self.gating_in = ones_column(runtime.gating[0].shape[0] - 1) if runtime.gating else None
         self.row = np.empty((rows, 1), np.float32)
         last = len(runtime.gating) - 1
         self.gating_out = [(ones_column(w.shape[1]) if i < last else np.empty((rows, w.shape[1]), np.float32),
@@ -199,7 +214,8 @@ def softmax(x: np.ndarray) -> np.ndarray:
 
 
 def gating(bundle: Bundle, g_norm: np.ndarray) -> np.ndarray:
-    """(B, gating_size) normalised phase inputs -> (B, K) expert weights."""
+    """(B, gating inputs) normalised -> (B, K) softmax weights of the bundle's gating network (lmp:
+    the phase inputs; mann: its motion-input columns; `expert_weights` picks them)."""
     h = np.asarray(g_norm, dtype=np.float32)
     layers = bundle.layers("gating")
     for i, (w, b) in enumerate(layers):
@@ -215,13 +231,24 @@ def blended_layer(x: np.ndarray, weights: np.ndarray, w: np.ndarray, b: np.ndarr
     return np.einsum("bk,kbo->bo", weights, every) + weights @ b
 
 
+def expert_weights(bundle: Bundle, x_norm: np.ndarray, g_norm: np.ndarray) -> np.ndarray:
+    """(B, K) expert weights of the bundle's architecture (gating.py) for normalised (B, in), (B, gating)."""
+    architecture = arch.architecture_of(bundle.metadata)
+    if architecture == "lmp":
+        return gating(bundle, g_norm).astype(np.float32)
+    if architecture == "mann":
+        return gating(bundle, np.asarray(x_norm, dtype=np.float32)[:, arch.mann_columns(bundle.layout)]).astype(np.float32)
+    n = bundle.weights
+    return arch.fixed_weights(architecture, bundle.layout, np.asarray(g_norm) * n["norm.g_std"] + n["norm.g_mean"])
+
+
 def forward(bundle: Bundle, x_norm: np.ndarray, g_norm: np.ndarray) -> np.ndarray:
     """(B, input_size), (B, gating_size) normalised -> (B, output_size) normalised outputs."""
     x = np.asarray(x_norm, dtype=np.float32)
     single = x.ndim == 1
     if single:
         x, g_norm = x[None], np.asarray(g_norm)[None]
-    weights = gating(bundle, g_norm).astype(np.float32)
+    weights = expert_weights(bundle, x, g_norm)
     layers = bundle.layers("motion")
     for i, (w, b) in enumerate(layers):
         x = blended_layer(x, weights, w, b)
