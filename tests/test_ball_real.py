@@ -82,7 +82,7 @@ def test_every_ballplay_clip_is_solved_somewhere_and_none_refused(results):
 
 def test_dribbling_ball_error_and_bounces(results):
     s = bench_ball.summarise([r for r in results if r.group == "dribble"])
-    assert s.median <= 0.10 and s.p90 <= 0.35  # measured 0.097 / 0.335 (first pass 0.096 / 0.431)
+    assert s.median <= 0.10 and s.p90 <= 0.30  # measured 0.096 / 0.288 (bounce grip; before 0.097 / 0.335)
     assert s.recall >= 0.86 and s.precision >= 0.90  # measured 0.87 / 0.95 (first pass 0.80 / 0.95)
     found, real, matched = s.bounces
     assert matched >= 13 and s.bounce_ms <= 20  # measured 13 of 17, 7 ms (first pass 14)
@@ -92,7 +92,7 @@ def test_dribble_releases_roll_off_the_fingertips(results):
     """Releases matched within +-2 frames: the ball leaves a finger's length past the push's speed peak
     (at the peak itself they came a median 4 frames early)."""
     s = bench_ball.summarise([r for r in results if r.group in ("dribble", "layup", "shot")])
-    assert s.recall >= 0.83 and s.releases[0] >= 13  # measured 0.84, 13 of 21 (first pass 0.78, 14)
+    assert s.recall >= 0.88 and s.releases[0] >= 14  # measured 0.89, 14 of 21 (before throws: 0.84, 13)
 
 
 def test_pick_ups_and_catches_hold_the_ball(results):
@@ -107,3 +107,40 @@ def test_a_clip_starting_with_the_ball_in_the_air_is_not_forced_into_the_hand():
     assert sol.unsolved and sol.unsolved[0][0] == 0  # before the catch: unknown, reported
     catch = sol.unsolved[0][1] + 1
     assert not clip.contact[:max(catch - 2, 0)].any()
+
+
+def test_a_free_bounce_keeps_restitution_vertically_and_grip_horizontally():
+    """Dropped from 1 m moving 2 m/s along x: before the bounce 2 m/s, after it 0.6 x 2 m/s; the
+    vertical speed leaves the floor at 0.85 times its impact speed (analytic free fall)."""
+    P, names, parents = _two_hands(0.6, frames=120)
+    points = body_points_from_positions(P, names, parents, 60.0)
+    sv = _Solver(points, 60.0, BallSettings())
+    start = np.array([0.0, 0.0, 1.0 + R + points.floor_at(np.zeros(2))])
+    sv.write_free_flight(0, start, np.array([2.0, 0.0, 0.0]), 119)
+    t_hit = np.sqrt(2 * 1.0 / 9.81)
+    hit = int(t_hit * 60)
+    vx = np.diff(sv.pos[1:, 0]) * 60
+    np.testing.assert_allclose(vx[:hit - 2], 2.0, atol=1e-9)
+    np.testing.assert_allclose(vx[hit + 2:hit + 20], 2.0 * BallSettings().bounce_grip, atol=1e-9)
+    up = sv.pos[hit + 2:hit + 4, 2]
+    v_up = (up[1] - up[0]) * 60 + 9.81 * (hit + 2.5 - t_hit * 60) / 60  # back to the bounce instant
+    assert abs(v_up - 0.85 * 9.81 * t_hit) < 0.02
+
+
+@pytest.mark.parametrize("name", ["shot_style1", "layup"])
+def test_a_throw_leaves_at_the_fingertips_flick_and_its_flight_is_reported_unsolved(name):
+    """The release is found within 4 frames (60 fps) of the source flag's last end; the flight is known only
+    THROW_KNOWN_S past it (the hands cannot tell how fast it left), then unsolved with a note; the
+    layup's gather (a one-hand carry after the catch) is no dribble."""
+    from addon.core.ballsolve import THROW_KNOWN_S
+    clip = bench_ball.ballplay_clips([name])[0]
+    sol = solve_ball(bench_ball.points_of(clip), clip.fps)
+    shots = [f for f, kind, _ in sol.events if kind == "shot"]
+    assert len(shots) == 1
+    _, ends = bench_ball.edges(clip.contact)
+    assert abs(shots[0] - ends[-1]) <= 4  # measured: shot 1 frame, layup 4 frames late
+    known = shots[0] + int(THROW_KNOWN_S * clip.fps)
+    assert sol.holder[shots[0] + 1:known + 1].tolist() == [-1] * (known - shots[0])
+    assert (sol.holder[known + 1:] == -2).all() and any("shot's flight is unknown" in n for n in sol.notes)
+    releases = [f for f, kind, _ in sol.events if kind == "release"]
+    assert all(f < shots[0] - 30 for f in releases)  # dribbles before the gather only

@@ -42,10 +42,15 @@ SHOT_HEIGHT = 1.4  # m above the floor: a hold that ends this high and rising is
 SHOT_RISE = 1.0  # m/s upward ball speed at the end of the hold
 RELEASE_FIT_S = 0.05  # the release velocity: slope of the held ball over this long before the release
 SHOT_FLIGHT_MAX_S = 1.0  # after this (or once it falls back to release height) a shot meets rim or board
+# The hands show where a throw leaves, not how fast: the fingertips' speed at the flick was 1.4-2.6 m/s
+# below the tracked ball's on the ballplay layup and shot. So a throw's flight is known only this
+# long past its release (0.1-0.25 m of doubt); after it the frames are reported unsolved.
+THROW_KNOWN_S = 0.1
 RELEASE_SPEED_MAX = 12.0
 CATCH_REACH = 0.15  # m: a free ball coming back this close to the dribbling hand is caught
 FINGER_REACH_M = 0.1  # a pushed ball leaves the fingertips once this far ahead of the braking palm
 FLIGHT_COST_MAX = 2.0  # m/s: a flight whose end velocities miss the hands' by more is no flight
+W_RELEASE_XY, W_CATCH, W_LATE = 0.5, 0.5, 0.0
 CARRY_TEST_S = 0.1  # after a hold, the hand whose ball stays within CATCH_REACH this long carries it
 
 
@@ -53,6 +58,9 @@ CARRY_TEST_S = 0.1  # after a hold, the hand whose ball stays within CATCH_REACH
 class BallSettings:
     radius: float = BALL_RADIUS_M
     restitution: float = 0.85  # a regulation ball dropped from 1.8 m bounces to 1.2-1.4 m
+    # Horizontal speed kept through a bounce. A hollow ball (I = 2/3 m r^2) that grips the floor
+    # leaves it rolling: v' = v / (1 + 2/3) = 0.6 v. Tracked dribble bounces keep 0.4-0.7 (median 0.5).
+    bounce_grip: float = 0.6
     gravity: float = GRAVITY
 
 
@@ -95,6 +103,8 @@ class _Solver:
         self.vel = _smooth(points.palm_velocity, sigma)  # (F, 2, 3)
         self.height = points.height(points.palms)  # (F, 2)
         self.held = points.held_ball(settings.radius)  # (F, 2, 3) a ball in each hand
+        self.tip_vel = _smooth(points.tip_velocity, sigma)  # (F, 2, 3)
+        self.last_push = None  # push frame of the last dribble (its release comes a few frames later)
 
     # ---- where the ball is while a hand (or both) has it ----
     def hand_ball(self, hand: int, frames) -> np.ndarray:
@@ -195,10 +205,11 @@ class _Solver:
         vz0 = (g * t1 ** 2 / 2 - a) / t1
         u = e * (g * t1 / 2 + a / t1)
         vz_catch = u - g * (T - t1)
-        v_xy = (targets[:, :2] - start_pos[:2]) / T[:, None]
+        # Horizontal: v before the bounce, bounce_grip * v after it, ending at the target.
+        v_xy = (targets[:, :2] - start_pos[:2]) / (t1 + self.s.bounce_grip * (T - t1))[:, None]
         hand_catch = target_vel_fn(cands)
-        cost = (np.abs(vz0 - start_vel_hand[2]) + 0.5 * np.linalg.norm(v_xy - start_vel_hand[:2], axis=-1)
-                + 0.5 * np.abs(vz_catch - hand_catch[:, 2]))
+        cost = (np.abs(vz0 - start_vel_hand[2]) + W_RELEASE_XY * np.linalg.norm(v_xy - start_vel_hand[:2], axis=-1)
+                + W_CATCH * np.abs(vz_catch - hand_catch[:, 2]) + W_LATE * T)
         cost = np.where(ok & (np.abs(vz0) <= RELEASE_SPEED_MAX), cost, np.inf)
         best = int(np.argmin(cost))
         if not np.isfinite(cost[best]):
@@ -224,39 +235,47 @@ class _Solver:
         down = start_pos[2] + vz0 * tau - g * tau ** 2 / 2
         up = floor_z + u * (tau - t1) - g * (tau - t1) ** 2 / 2
         z = np.where(tau <= t1, down, up)
-        self.pos[frames, :2] = start_pos[:2] + v_xy * tau[:, None]
+        travel = np.where(tau <= t1, tau, t1 + self.s.bounce_grip * (tau - t1))
+        self.pos[frames, :2] = start_pos[:2] + v_xy * travel[:, None]
         self.pos[frames, 2] = z
         self.clamp_to_floor(frames)
         self.holder[frames] = -1
         self.sol.flights.append((release, catch, release + t1 * self.fps))
 
     def write_free_flight(self, release: int, start_pos, velocity, end: int):
-        """Ballistic flight with bounces (horizontal speed kept) from `release` to frame `end`."""
+        """Ballistic flight with bounces from `release` to frame `end`; each bounce keeps the vertical
+        speed times the restitution and the horizontal speed times the grip."""
         g, e = self.s.gravity, self.s.restitution
         frames = np.arange(release + 1, end + 1)
         if len(frames) == 0:
             return
         z0, vz, t0 = start_pos[2], float(velocity[2]), 0.0
+        xy0, vxy = np.asarray(start_pos[:2], dtype=float), np.asarray(velocity[:2], dtype=float)
         times = (frames - release) / self.fps
-        xy = start_pos[:2] + np.asarray(velocity[:2]) * times[:, None]
+        xy = np.empty((len(times), 2))
         z = np.empty_like(times)
         bounces = []
         remaining = np.ones(len(times), dtype=bool)
         while remaining.any():
+            a = z0 - (self.p.floor_at(xy0) + self.s.radius)
+            t_hit = (vz + np.sqrt(vz ** 2 + 2 * g * max(a, 0.0))) / g  # this arc's time to the floor
             # The floor under where this arc comes down (one refinement is plenty for a floor tilt).
-            floor_z = self.p.floor_at(start_pos[:2] + np.asarray(velocity[:2]) * t0) + self.s.radius
+            floor_z = self.p.floor_at(xy0 + vxy * t_hit) + self.s.radius
             a = z0 - floor_z
-            disc = vz ** 2 + 2 * g * max(a, 0.0)
-            t_hit = (vz + np.sqrt(disc)) / g  # time to reach the floor from this segment's start
+            t_hit = (vz + np.sqrt(vz ** 2 + 2 * g * max(a, 0.0))) / g
             seg = remaining & (times - t0 <= t_hit)
             tt = times[seg] - t0
             z[seg] = z0 + vz * tt - g * tt ** 2 / 2
+            xy[seg] = xy0 + vxy * tt[:, None]
             remaining &= ~seg
             v_hit = vz - g * t_hit
+            xy0 = xy0 + vxy * t_hit
             t0 += t_hit
-            z0, vz = floor_z, -e * v_hit
+            z0, vz, vxy = floor_z, -e * v_hit, vxy * self.s.bounce_grip
             bounces.append(release + t0 * self.fps)
-            if vz < 0.3:  # too slow to bounce again: it rolls
+            if vz < 0.3:  # too slow to bounce again: it rolls on
+                tt = times[remaining] - t0
+                xy[remaining] = xy0 + vxy * tt[:, None]
                 z[remaining] = -np.inf  # rolling: clamped onto the floor below
                 break
         self.pos[frames, :2] = xy
@@ -320,7 +339,8 @@ class _Solver:
         t_hit = (velocity[2] + np.sqrt(velocity[2] ** 2 + 2 * g * max(a, 0.0))) / g
         v_up = -self.s.restitution * (velocity[2] - g * t_hit)
         rise = tau - t_hit
-        ball = np.column_stack([start_pos[:2] + velocity[:2] * tau[:, None], floor_z + v_up * rise - g * rise ** 2 / 2])
+        travel = np.where(rise > 0, t_hit + self.s.bounce_grip * rise, tau)
+        ball = np.column_stack([start_pos[:2] + velocity[:2] * travel[:, None], floor_z + v_up * rise - g * rise ** 2 / 2])
         for hand in (dribbling, 1 - dribbling):
             close = (rise > 0) & (np.linalg.norm(ball - self.hand_ball(hand, frames), axis=-1) < CATCH_REACH)
             if not close.any():
@@ -332,6 +352,41 @@ class _Solver:
             if found is not None and found[5] <= FLIGHT_COST_MAX:
                 return hand, found
         return None
+
+    def throw(self, hands: tuple, lo: int, hi: int, track):
+        """(peak, release frame, ball velocity) of a throw by `hands` within frames lo..hi, or None.
+
+        A shot or layup leaves from the fingertips: the last upward speed peak of the fingertips (at
+        least SHOT_RISE, the ball at least SHOT_HEIGHT up) is where the fingers flick it; past it the
+        ball flies on with that velocity while the hand brakes, and leaves once FINGER_REACH_M ahead of
+        where the hand would hold it (`track(frames)`). The frames between follow the ballistic path."""
+        hands = list(hands)
+        frames = np.arange(lo, hi + 1)
+        if len(frames) < 3:
+            return None
+        tips = self.tip_vel[frames][:, hands]  # (n, k, 3)
+        fastest = np.argmax(tips[..., 2], axis=1)
+        vz = tips[np.arange(len(frames)), fastest, 2]
+        high = self.p.height(track(frames)) >= SHOT_HEIGHT
+        peaks = [k for k in range(1, len(frames) - 1)
+                 if vz[k] >= SHOT_RISE and high[k] and vz[k] >= vz[k - 1] and vz[k] > vz[k + 1]]
+        if not peaks:
+            return None
+        k = peaks[-1]
+        peak = int(frames[k])
+        start, velocity = track(np.array([peak]))[0], tips[k, fastest[k]].copy()
+        gravity = np.array([0.0, 0.0, self.s.gravity])
+        last = peak
+        while last < hi:
+            tau = (last + 1 - peak) / self.fps
+            ball = start + velocity * tau - gravity * tau ** 2 / 2
+            if np.linalg.norm(ball - track(np.array([last + 1]))[0]) > FINGER_REACH_M:
+                break
+            last += 1
+            self.pos[last] = ball
+        if last == hi and hi == self.frames - 1:
+            return None  # still in the hands at the clip's end: no throw seen
+        return peak, last, velocity - gravity * (last - peak) / self.fps
 
     def roll_off(self, push: int, hand: int):
         """(release frame, ball velocity) of a dribble push: past the hand's downward speed peak the
@@ -418,12 +473,21 @@ def solve_ball(points: BodyPoints, fps: float, settings: BallSettings = BallSett
             sv.pos[frames] = sv.hand_ball(hand, frames)
             sv.holder[frames] = hand
             release, velocity = sv.roll_off(end, hand)
+            sv.last_push = end
             sol.events.append((release, "release", ("left", "right")[hand]))
             prev = ("release", release, sv.pos[release].copy(), velocity, hand)
         else:
             sv.pos[frames] = sv.hold_ball(frames)
             sv.holder[frames] = 2
             sol.events.append((start, "hold", "both"))
+            thrown = sv.throw((0, 1), start, end, sv.hold_ball)
+            if thrown is not None:  # a two-hand shot: the fingers flick it out of the hold
+                _, release, velocity = thrown
+                sv.holder[release + 1:end + 1] = -2
+                sv.pos[release + 1:end + 1] = np.nan
+                sol.events.append((release, "shot", "both"))
+                prev = ("shot", release, sv.pos[release].copy(), velocity, None)
+                continue
             velocity = sv.release_velocity(end)
             if end < F - 1 and sv.p.height(sv.pos[end]) >= SHOT_HEIGHT and velocity[2] >= SHOT_RISE:
                 sol.events.append((end, "shot", "both"))
@@ -443,18 +507,12 @@ def _after_last(sv: _Solver, prev) -> None:
         return
     kind, release, start_pos, velocity, hand = prev
     if kind == "shot":
-        if np.linalg.norm(velocity) > RELEASE_SPEED_MAX:
-            sol.notes.append(f"shot at frame {release}: release speed {np.linalg.norm(velocity):.1f} m/s is not a "
-                             "throw; its flight is left unsolved")
-            return
-        last = sv.shot_end(release, start_pos, velocity)
-        sv.write_free_flight(release, start_pos, velocity, last)
-        if last < F - 1:
-            sol.notes.append(f"frames {last + 1}-{F - 1}: after the shot the ball meets a rim or board the clip "
-                             "does not show")
+        _shot_flight(sv, release, start_pos, velocity)
         return
     if kind == "release":
         found = sv.final_catch(release, start_pos, velocity, hand)
+        if found is None and _one_hand_throw(sv, hand, sv.last_push, gather=True):
+            return
         if found is None:
             sv.write_free_flight(release, start_pos, velocity, F - 1)
             return
@@ -468,7 +526,45 @@ def _after_last(sv: _Solver, prev) -> None:
     # After a hold that is not a shot: the hand that keeps the ball closest to where the hold left it.
     if hand is None:
         return
+    sol.events.append((release + 1, "carry", ("left", "right")[hand]))
+    if _one_hand_throw(sv, hand, release + 1):
+        return
     frames = np.arange(release + 1, F)
     sv.pos[frames] = sv.hand_ball(hand, frames)
     sv.holder[frames] = hand
-    sol.events.append((release + 1, "carry", ("left", "right")[hand]))
+
+
+def _one_hand_throw(sv: _Solver, hand: int, start: int, gather: bool = False) -> bool:
+    """The hand has the ball from `start` and throws it (a layup, a one-hand shot) before the clip
+    ends: carry, throw and the shot's known flight written; False (nothing written) when no throw.
+    With `gather` the dribble push at `start` was no push: the hand kept the ball."""
+    track = lambda c: sv.hand_ball(hand, c)  # noqa: E731
+    thrown = sv.throw((hand,), start, sv.frames - 1, track)
+    if thrown is None:
+        return False
+    peak, release, velocity = thrown
+    sol, name = sv.sol, ("left", "right")[hand]
+    if gather:
+        sol.events = [e for e in sol.events if not (e[1] == "release" and e[0] >= start)]
+        sol.events.append((start, "carry", name))
+    frames = np.arange(start, peak + 1)
+    sv.pos[frames] = track(frames)
+    sv.holder[start:release + 1] = hand
+    sol.events.append((release, "shot", name))
+    _shot_flight(sv, release, sv.pos[release].copy(), velocity)
+    return True
+
+
+def _shot_flight(sv: _Solver, release: int, start_pos, velocity) -> None:
+    """A shot's known flight from its release: THROW_KNOWN_S (or less, when it falls back to its
+    release height first); after that unsolved, said in a note."""
+    F, sol = sv.frames, sv.sol
+    if np.linalg.norm(velocity) > RELEASE_SPEED_MAX:
+        sol.notes.append(f"shot at frame {release}: release speed {np.linalg.norm(velocity):.1f} m/s is not a "
+                         "throw; its flight is left unsolved")
+        return
+    last = min(sv.shot_end(release, start_pos, velocity), release + max(int(THROW_KNOWN_S * sv.fps), 1))
+    sv.write_free_flight(release, start_pos, velocity, last)
+    if last < F - 1:
+        sol.notes.append(f"frames {last + 1}-{F - 1}: the shot's flight is unknown: the hands show where it "
+                         "leaves, not how fast (then a rim or board the clip does not show takes it)")

@@ -74,6 +74,13 @@ class BodyPoints:
     root: np.ndarray  # (F, 3) hips
     floor_plane: np.ndarray  # (a, b, c): the floor is z = a x + b y + c
     measured_normals: bool = False  # palm normals from finger bases, not the hand-bone fallback
+    fingertips: np.ndarray | None = None  # (F, 2, 3) the last finger joint (a thrown ball leaves from here)
+    fps: float = 30.0
+
+    @property
+    def tip_velocity(self) -> np.ndarray:
+        """(F, 2, 3) velocity of the fingertips (the palms' where the skeleton has no finger joints)."""
+        return self.palm_velocity if self.fingertips is None else np.gradient(self.fingertips, axis=0) * self.fps
 
     def held_ball(self, radius: float) -> np.ndarray:
         """(F, 2, 3) centre of a ball held in each hand."""
@@ -186,6 +193,25 @@ def finger_bases(names, parents, hand: int) -> tuple[int, int] | None:
     return None
 
 
+def finger_tip(names, parents, hand: int) -> int | None:
+    """The deepest finger joint under `hand` along its middle (else index, else any) finger, or None."""
+    best = {}
+    for j in range(len(names)):
+        depth, p = 0, j
+        while p >= 0 and p != hand:
+            p, depth = parents[p], depth + 1
+        if p != hand or classify(names[j])[1] != "finger":
+            continue
+        key = names[j].lower()
+        finger = "middle" if "middle" in key else "index" if "index" in key else "any"
+        if depth > best.get(finger, (-1, 0))[0]:
+            best[finger] = (depth, j)
+    for finger in ("middle", "index", "any"):
+        if finger in best:
+            return best[finger][1]
+    return None
+
+
 def palm_frames(wrist, index, pinky, left: bool, ball_radius: float):
     """(contact point, normal) of a hand from its wrist and index / pinky bases, (F, 3) each.
 
@@ -213,9 +239,10 @@ def hand_bone_frames(wrist, toward_fingers, settings: ContactSettings):
     return wrist + settings.hand_offset * toward_fingers, _unit(normal)
 
 
-def _assemble(feet, palms, normals, root, fps: float, measured: bool) -> BodyPoints:
+def _assemble(feet, palms, normals, root, fps: float, measured: bool, tips=None) -> BodyPoints:
     return BodyPoints(feet=feet, palms=palms, palm_normals=normals, palm_velocity=np.gradient(palms, axis=0) * fps,
-                      root=root, floor_plane=fit_floor(feet, fps), measured_normals=measured)
+                      root=root, floor_plane=fit_floor(feet, fps), measured_normals=measured, fingertips=tips,
+                      fps=fps)
 
 
 def body_points(clip: Clip, settings: ContactSettings = ContactSettings()) -> BodyPoints:
@@ -230,7 +257,9 @@ def body_points(clip: Clip, settings: ContactSettings = ContactSettings()) -> Bo
     hips = sk.index(clip.roles["hips"])
     fingers = [finger_bases(sk.names, sk.parents, h) for h in hands]
     extra = [j for pair in fingers if pair for j in pair]
-    g_rot, g_pos = _world_of(clip, toes + hands + [hips] + extra)
+    tips = [finger_tip(sk.names, sk.parents, h) for h in hands]
+    tips = tips if all(t is not None for t in tips) else []
+    g_rot, g_pos = _world_of(clip, toes + hands + [hips] + extra + tips)
     feet, palms, normals = [], [], []
     for k, j in enumerate(toes):
         tail = sk.tails[j]
@@ -250,7 +279,7 @@ def body_points(clip: Clip, settings: ContactSettings = ContactSettings()) -> Bo
         palms.append(palm)
         normals.append(normal)
     return _assemble(np.stack(feet, axis=1), np.stack(palms, axis=1), np.stack(normals, axis=1), g_pos[:, 4],
-                     clip.fps, all(fingers))
+                     clip.fps, all(fingers), g_pos[:, -2:] if tips else None)
 
 
 def body_points_from_positions(positions: np.ndarray, names, parents, fps: float,
@@ -285,8 +314,10 @@ def body_points_from_positions(positions: np.ndarray, names, parents, fps: float
                                             settings)
         palms.append(palm)
         normals.append(normal)
+    tips = [finger_tip(names, parents, first(side, "hand")) for side in ("left", "right")]
     return _assemble(np.stack(feet, axis=1), np.stack(palms, axis=1), np.stack(normals, axis=1),
-                     positions[:, hips], fps, all(measured))
+                     positions[:, hips], fps, all(measured),
+                     positions[:, tips] if all(t is not None for t in tips) else None)
 
 
 def foot_contacts(points: BodyPoints, fps: float, settings: ContactSettings = ContactSettings()) -> np.ndarray:
