@@ -117,7 +117,7 @@ def run(args: argparse.Namespace) -> int:
         models = {}
         for path in args.model or [str(DEFAULT_MODEL)]:
             bundle = load_bundle(path)
-            label = _label(Path(path), models)
+            label = _label(Path(path), models, (bundle.metadata.get("network") or {}).get("architecture") or "lmp")
             say = (lambda text: None) if args.quiet else (lambda text, label=label: print(f"  {label}: {text}"))
             started = time.perf_counter()
             mocap = harness.load_mocap(args.library, bundle, args.held_out)
@@ -137,9 +137,11 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
-def _label(path: Path, taken: dict) -> str:
+def _label(path: Path, taken: dict, architecture: str = "lmp") -> str:
+    """The bundle's column: its file name, with a baseline's architecture (mann, pfnn, mlp) unless it says it."""
     label = path.stem
-    return label if label not in taken else f"{path.parent.name}/{path.stem}"
+    label = label if label not in taken else f"{path.parent.name}/{path.stem}"
+    return label if architecture == "lmp" or architecture in label else f"{label} ({architecture})"
 
 
 def _verdict(value, ok, good: str, bad: str) -> str:
