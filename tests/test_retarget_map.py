@@ -88,8 +88,9 @@ def test_rigify_metarig_names_and_a_generated_rig_refused():
     assert bone_map.missing() == [] and bone_map.chains["hips"] == ["spine"] and bone_map.chains["head"] == ["spine.006"]
     assert bone_map.chains["spine"] == ["spine.001", "spine.002", "spine.003"]
     assert bone_map.chains["neck"] == ["spine.004", "spine.005"]
+    # A generated rig (ORG- and MCH- bones) is mapped to its FK controls; without them it is refused by name.
     generated = _skeleton(joints + [("ORG-spine", "spine"), ("MCH-torso.parent", "spine")])
-    with pytest.raises(CourtsideError, match="generated Rigify rig.*metarig"):
+    with pytest.raises(CourtsideError, match="Rigify rig 'rig' lacks the FK controls for hips, head, left_upper_arm"):
         auto_map(generated, "rig")
 
 
@@ -152,3 +153,45 @@ def test_check_against_names_missing_chains_and_absent_bones():
     with pytest.raises(CourtsideError, match="does not have: hand_x"):
         BoneMap("x", {**auto_map(skeleton).chains, "left_hand": ["hand_x"]}).check_against(skeleton)
     assert auto_map(skeleton).check_against(skeleton).missing() == []
+
+
+def _generated_rigify_names():
+    """The bones of a rig generated from Rigify's human metarig that the retarget uses (a few of its 706)."""
+    names = ["root", "MCH-torso.parent", "torso", "hips", "chest", "spine_fk", "neck", "head", "ORG-spine"]
+    names += [f"spine_fk.00{i}" for i in (1, 2, 3)] + [f"ORG-spine.00{i}" for i in range(1, 7)]
+    for s in "LR":
+        names += [f"{c}.{s}" for c in ("shoulder", "upper_arm_fk", "forearm_fk", "hand_fk", "thigh_fk", "shin_fk",
+                                       "foot_fk", "toe_fk", "thigh_parent", "upper_arm_parent", "MCH-thigh_parent")]
+        names += [f"ORG-{b}.{s}" for b in ("shoulder", "upper_arm", "forearm", "hand", "thigh", "shin", "foot", "toe")]
+    return names
+
+
+def test_generated_rigify_rig_maps_to_its_fk_controls_and_org_bones():
+    from addon.core.retarget_map import rigify_controls
+
+    names = _generated_rigify_names()
+    rig = rigify_controls(names)
+    assert rig.controls.chains["hips"] == ["torso"] and rig.controls.chains["spine"] == ["spine_fk.001", "spine_fk.002",
+                                                                                          "spine_fk.003"]
+    assert rig.controls.chains["left_upper_leg"] == ["thigh_fk.L"] and rig.controls.chains["right_toe"] == ["toe_fk.R"]
+    assert rig.proxy.chains["neck"] == ["ORG-spine.004", "ORG-spine.005"] and rig.proxy.chains["head"] == ["ORG-spine.006"]
+    assert rig.proxy.chains["left_lower_leg"] == ["ORG-shin.L"] and rig.driven["spine_fk"] == ["ORG-spine"]
+    # The ORG bones as one body: the spine a chain, legs under the hips, arms under the chest.
+    parent = {n: (rig.proxy_names[p] if p >= 0 else None) for n, p in zip(rig.proxy_names, rig.proxy_parents)}
+    assert parent["ORG-spine.004"] == "ORG-spine.003" and parent["ORG-thigh.R"] == "ORG-spine"
+    assert parent["ORG-shoulder.L"] == "ORG-spine.003" and parent["ORG-hand.L"] == "ORG-forearm.L"
+    assert ("thigh_parent.L", "IK_FK", 1.0) in rig.switches and ("torso", "head_follow", 1.0) in rig.switches
+    assert rig.at_rest == ["hips", "chest"] and "torso" in rig.keyed and "spine_fk" in rig.keyed
+    # A row naming a bone that is no FK control, or a control the rig lacks, is refused by name.
+    bad = BoneMap(name="mine", chains=dict(rig.controls.chains, left_hand=["ORG-hand.L"]))
+    with pytest.raises(CourtsideError, match="'ORG-hand.L' \\(left_hand\\) is not one of the FK controls"):
+        rigify_controls(names, bad)
+    without = [n for n in names if n != "shin_fk.R"]
+    with pytest.raises(CourtsideError, match="lacks the FK controls for right_lower_leg"):
+        rigify_controls(without)
+    # The core transfer refuses the whole rig (its bones follow constraints): it is baked in Blender.
+    from addon.core.retarget import PoseTransfer
+    from retarget_rigs import TARGETS
+
+    with pytest.raises(CourtsideError, match="generated Rigify rig.*FK controls in Blender"):
+        PoseTransfer(TARGETS["mixamo"](), _skeleton([(n, None) for n in names]))

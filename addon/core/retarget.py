@@ -31,7 +31,7 @@ from . import quat
 from .ball import BALL_RADIUS_M
 from .contacts import CONTACT_BONES
 from .errors import CourtsideError
-from .retarget_map import CHAINS, MULTI_BONE_CHAINS, SIDES, BoneMap, auto_map
+from .retarget_map import CHAINS, MULTI_BONE_CHAINS, SIDES, BoneMap, RigifyControls, auto_map, is_generated_rigify
 from .runtime.foot_ik import apply_two_bone, rotation_between, two_bone_ik
 from .runtime.rig import HAND_OFFSET
 from .skeleton import Skeleton, forward_kinematics
@@ -254,6 +254,10 @@ class PoseTransfer:
     def __init__(self, source: Skeleton, target: Skeleton, target_map: BoneMap | None = None,
                  source_map: BoneMap | None = None):
         self.source, self.target = source, target
+        if is_generated_rigify(target.names):
+            raise CourtsideError("the target is a generated Rigify rig: its bones follow its controls through "
+                                 "constraints, so it is retargeted onto its ORG bones and baked onto its FK "
+                                 "controls in Blender (Retarget Take, or courtside retarget --out FILE.blend)")
         self.source_map = (source_map or auto_map(source, "source")).check_against(source, "the take's skeleton")
         self.target_map = (target_map or auto_map(target, "target")).check_against(target, "the target")
         self.src, self.dst = _Body(source, self.source_map), _Body(target, self.target_map)
@@ -361,6 +365,59 @@ def retarget(take: Take, target: Skeleton, target_map: BoneMap | None = None, so
                      transfer.target_map)
 
 
+def control_take(take: Take, controls: Skeleton, follows, rig: RigifyControls) -> Take:
+    """The retarget's result on a control rig's ORG bones (`take`, on the skeleton of `rig.proxy_names`) as
+    keys on the controls that drive them: `controls` is the Skeleton of `rig.keyed` (the rig's rest, each
+    joint's parent its nearest Blender ancestor among them, what the bake checks) and `follows[j]` the
+    control whose pose control j follows, through the rig's mechanism bones and their constraints (-1: none;
+    Rigify's upper_arm_fk hangs from ORG-shoulder, which copies the shoulder control).
+
+    A control whose ORG bone copies it, or hangs from it as it did at rest, takes that bone's world
+    rotation (relative to each rest: the same W); the neck's one control, which moves both ORG neck bones,
+    is turned on from the first so that its end carries the head where the retarget put it; the controls
+    kept at rest (Rigify's hips and chest) turn with the one they follow. The root control (the torso) takes
+    the hips' rotation and sits where its children's heads land on the retargeted body. Each row of the
+    result holds the rotation relative to the followed control, which is what the bake keys (`pose_basis`
+    turns a local rotation into a bone basis by the bone's own rest alone)."""
+    proxy = take.skeleton
+    w_p, p_p = take.world()
+    rest_p, rest_c = proxy.rest_positions(), controls.rest_positions()
+    frames, joints = take.frames, len(controls)
+    follows = [int(f) for f in follows]
+    if len(follows) != joints or any(f >= j for j, f in enumerate(follows)):
+        raise CourtsideError("the controls must be listed after the controls they follow")
+    w = np.zeros((frames, joints, 4))
+    heads = np.full((frames, joints, 3), np.nan)  # where each driven control's head belongs on the body
+    for j, control in enumerate(controls.names):
+        if control not in rig.driven:
+            if follows[j] < 0:
+                raise CourtsideError(f"the control '{control}' kept at rest follows no keyed control")
+            w[:, j] = w[:, follows[j]]
+            continue
+        d = proxy.index(rig.driven[control][0])
+        w[:, j] = w_p[:, d]
+        if control in rig.aim_at:
+            e = proxy.index(rig.aim_at[control])
+            w[:, j] = quat.multiply(rotation_between(quat.rotate(w_p[:, d], np.broadcast_to(rest_p[e] - rest_p[d],
+                                                                                          (frames, 3))),
+                                                     p_p[:, e] - p_p[:, d]), w_p[:, d])
+        heads[:, j] = p_p[:, d] + quat.rotate(w_p[:, d], np.broadcast_to(rest_c[j] - rest_p[d], (frames, 3)))
+    local = w.copy()
+    for j, f in enumerate(follows):
+        if f >= 0:
+            local[:, j] = quat.multiply(quat.conjugate(w[:, f]), w[:, j])
+    translations = np.repeat(controls.offsets[None], frames, axis=0)
+    for j in (j for j, f in enumerate(follows) if f < 0):
+        children = [k for k, f in enumerate(follows) if f == j and not np.isnan(heads[0, k, 0])]
+        k = children[0] if children else j
+        if np.isnan(heads[0, k, 0]):
+            raise CourtsideError(f"the root control '{controls.names[j]}' moves no ORG bone")
+        translations[:, j] = heads[:, k] - quat.rotate(w[:, j], np.broadcast_to(rest_c[k] - rest_c[j], (frames, 3)))
+    return Take(name=take.name, skeleton=controls, rotations=quat.make_continuous(local), translations=translations,
+                fps=take.fps, ball=take.ball, contacts=take.contacts, phases=take.phases,
+                labels=take.labels).validate()
+
+
 def with_root_motion(take: Take) -> Take:
     """The take with the motion of hips that hang under a still root bone (Unreal's `root`, which the
     map leaves out) handed to that root, the world pose unchanged: the engines' root motion, and
@@ -412,4 +469,4 @@ def _reach(w, pos, chain, goal, on, bend_axis) -> bool:
     return True
 
 
-__all__ = ["PoseTransfer", "Retargeted", "retarget", "with_root_motion", "CONTACT_ON", "MAX_LEG_RATIO"]
+__all__ = ["PoseTransfer", "Retargeted", "control_take", "retarget", "with_root_motion", "CONTACT_ON", "MAX_LEG_RATIO"]

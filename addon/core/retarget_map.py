@@ -13,13 +13,14 @@ Every field is checked on reading (the error names the file and the field) and b
 from __future__ import annotations
 
 import json
+import re
 from dataclasses import dataclass, field
 
 from .atomic import write_text_atomic
 from .errors import CourtsideError
 from .jsonfile import read_json
 from .names import file_in
-from .roles import detect_roles, joint_kinds
+from .roles import classify, detect_roles, joint_kinds
 from .skeleton import Skeleton
 
 FORMAT = "courtside-bone-map"
@@ -66,10 +67,8 @@ class BoneMap:
 def auto_map(skeleton: Skeleton, name: str = "auto") -> BoneMap:
     """The map that the detected roles give: the path from the hips to the head split by name into
     spine and neck (a bone named neither counts as spine below the first neck bone, as neck above)."""
-    if any(n.startswith("MCH-") for n in skeleton.names) and any(n.startswith("ORG-") for n in skeleton.names):
-        raise CourtsideError(f"'{name}' is a generated Rigify rig: its bones follow the controls' constraints, so "
-                             "keys on them would not show; retarget onto its metarig (then generate the rig "
-                             "again), or map the bones of a deform-only export in a bone map preset")
+    if is_generated_rigify(skeleton.names):
+        return rigify_controls(skeleton.names, name=name).controls
     roles = detect_roles(skeleton)
     chains = {c: [roles[c]] for c in CHAINS if c not in MULTI_BONE_CHAINS and roles.get(c)}
     path = roles.get("spine") or []
@@ -78,6 +77,138 @@ def auto_map(skeleton: Skeleton, name: str = "auto") -> BoneMap:
     first_neck = kinds.index("neck") if "neck" in kinds else len(path)
     chains["spine"], chains["neck"] = list(path[:first_neck]), list(path[first_neck:])
     return BoneMap(name=name, chains={c: v for c, v in chains.items() if v})
+
+
+# -- Rigify's generated rig -----------------------------------------------------------------------------------------
+# Its DEF- and ORG- bones follow the controls through constraints: keys on them would not show. So a take
+# is retarget onto its ORG bones (the metarig's body, as one anatomical hierarchy) and baked onto the FK
+# controls that drive them; `core.retarget.control_take` turns the one into the other.
+RIGIFY_LIMB_CONTROLS = {"shoulder": "shoulder", "upper_arm": "upper_arm_fk", "forearm": "forearm_fk",
+                        "hand": "hand_fk", "upper_leg": "thigh_fk", "lower_leg": "shin_fk", "foot": "foot_fk",
+                        "toe": "toe_fk"}
+RIGIFY_SIDES = {"left": "L", "right": "R"}
+RIGIFY_HIPS, RIGIFY_PELVIS_FK, RIGIFY_NECK, RIGIFY_HEAD = "torso", "spine_fk", "neck", "head"
+RIGIFY_AT_REST = ("hips", "chest")  # the torso's hips and chest controls: keyed at rest (the spine FK bends it)
+# Custom properties keyed on the baked strip: the limbs in FK (IK_FK 1: FK; FK_limb_follow 0: the limb in its
+# parent's space), the neck and head following the chest and neck (a plain FK chain, like the source's).
+RIGIFY_LIMB_SWITCHES = {"IK_FK": 1.0, "FK_limb_follow": 0.0}
+RIGIFY_LIMB_PARENTS = ("upper_arm_parent", "thigh_parent")
+RIGIFY_TORSO_SWITCHES = {"neck_follow": 1.0, "head_follow": 1.0}
+_RIGIFY_SPINE_FK = re.compile(r"^spine_fk\.(\d{3})$")
+_ORG_SPINE = re.compile(r"^ORG-spine(?:\.(\d{3}))?$")
+
+
+def is_generated_rigify(names) -> bool:
+    """A rig that Rigify generated: mechanism (MCH-) and original (ORG-) bones beside its controls."""
+    return any(n.startswith("MCH-") for n in names) and any(n.startswith("ORG-") for n in names)
+
+
+@dataclass
+class RigifyControls:
+    """How a take reaches a generated Rigify rig: the body chains on its controls (what Auto Map shows,
+    what the user may override), the same chains on its ORG bones (the body the retarget poses: `proxy`,
+    with `proxy_parents` the anatomical hierarchy its ORG spine lacks), which ORG bone each keyed control
+    takes its world rotation from (`driven`; a control driving several, the neck, aims at the bone after
+    them), the controls keyed at rest, and the custom properties keyed on the strip."""
+
+    controls: BoneMap
+    proxy: BoneMap
+    proxy_names: list
+    proxy_parents: list
+    driven: dict  # control -> [ORG bones it moves], the first the one whose rotation it takes
+    aim_at: dict  # control -> the ORG bone whose head its end carries (the neck: the head)
+    at_rest: list
+    switches: list  # (pose bone, custom property, value)
+
+    @property
+    def keyed(self) -> list[str]:
+        return list(self.driven) + list(self.at_rest)
+
+
+def _org_of(control: str, names) -> list[str]:
+    """The ORG bones a Rigify control moves, by Rigify's naming ([] when it is none of its controls)."""
+    if control == RIGIFY_HIPS:
+        return ["ORG-spine"]
+    if control == RIGIFY_PELVIS_FK:
+        return ["ORG-spine"]
+    m = _RIGIFY_SPINE_FK.match(control)
+    if m:
+        return [f"ORG-spine.{m.group(1)}"]
+    spine = sorted((int(m.group(1) or 0), n) for n in names if (m := _ORG_SPINE.match(n)))
+    if control == RIGIFY_NECK:
+        return [n for _, n in spine if classify(n)[1] == "neck"]
+    if control == RIGIFY_HEAD:
+        return [n for _, n in spine if classify(n)[1] == "head"]
+    for part, prefix in RIGIFY_LIMB_CONTROLS.items():
+        for s in RIGIFY_SIDES.values():
+            if control == f"{prefix}.{s}":
+                return [f"ORG-{prefix.removesuffix('_fk')}.{s}"]
+    return []
+
+
+def rigify_controls(names, bone_map: BoneMap | None = None, name: str = "rig") -> RigifyControls:
+    """The controls of a generated Rigify rig with bones `names` (from Rigify's human metarig) that a take
+    is baked onto: `bone_map` names them per chain (None: Rigify's names). Raises a CourtsideError naming
+    the empty required chains, the controls the rig lacks, or a bone that is no FK control of the rig."""
+    names = list(names)
+    present = set(names)
+    if bone_map is None:
+        chains = {"hips": [RIGIFY_HIPS], "neck": [RIGIFY_NECK], "head": [RIGIFY_HEAD],
+                  "spine": sorted(n for n in names if _RIGIFY_SPINE_FK.match(n))}
+        for side, s in RIGIFY_SIDES.items():
+            for part, prefix in RIGIFY_LIMB_CONTROLS.items():
+                chains[f"{side}_{part}"] = [f"{prefix}.{s}"]
+        bone_map = BoneMap(name=name, chains={c: [b for b in v if b in present] for c, v in chains.items()})
+        bone_map.chains = {c: v for c, v in bone_map.chains.items() if v}
+    missing = bone_map.missing()
+    if missing:
+        raise CourtsideError(f"the generated Rigify rig '{name}' lacks the FK controls for {', '.join(missing)} "
+                             "(generate it from Rigify's human metarig, or name them in the bone map)")
+    absent = [b for c in CHAINS for b in bone_map.bones(c) if b not in present]
+    if absent:
+        raise CourtsideError(f"the bone map '{bone_map.name}' names bones that the rig '{name}' does not have: "
+                             f"{', '.join(absent)}")
+    proxy, driven, aim_at = {}, {}, {}
+    for chain in CHAINS:
+        orgs = []
+        for control in bone_map.bones(chain):
+            moved = [b for b in _org_of(control, names) if b in present]
+            if not moved:
+                raise CourtsideError(f"'{control}' ({chain}) is not one of the FK controls of the Rigify rig "
+                                     f"'{name}' (map {', '.join(sorted(set(RIGIFY_LIMB_CONTROLS.values())))}, "
+                                     "torso, spine_fk.NNN, neck, head, with .L / .R)")
+            driven[control] = moved
+            orgs += moved
+        if orgs:
+            proxy[chain] = orgs
+    if RIGIFY_PELVIS_FK in present and RIGIFY_PELVIS_FK not in driven:
+        driven[RIGIFY_PELVIS_FK] = ["ORG-spine"]  # the pelvis's own FK control, under the spine's
+    head_org = proxy["head"][0]
+    for control in bone_map.bones("neck"):
+        aim_at[control] = head_org
+    proxy_map = BoneMap(name=f"{bone_map.name} (ORG)", chains=proxy)
+    # The ORG bones' anatomical hierarchy (in the rig, the spine's hang from its tweak controls).
+    proxy_names, parents = [], []
+
+    def add(bones, parent):
+        for b in bones:
+            proxy_names.append(b)
+            parents.append(proxy_names.index(parent) if parent is not None else -1)
+            parent = b
+        return parent
+
+    top = add(proxy_map.bones("hips") + proxy_map.bones("spine"), None)
+    add(proxy_map.bones("neck") + proxy_map.bones("head"), top)
+    for side in SIDES:
+        add([proxy_map.bones(f"{side}_{p}")[0] for p in ("upper_leg", "lower_leg", "foot", "toe")
+             if proxy_map.bones(f"{side}_{p}")], proxy_map.bones("hips")[0])
+        add([proxy_map.bones(f"{side}_{p}")[0] for p in ("shoulder", "upper_arm", "forearm", "hand")
+             if proxy_map.bones(f"{side}_{p}")], top)
+    switches = [(f"{bone}.{s}", prop, value) for bone in RIGIFY_LIMB_PARENTS for s in RIGIFY_SIDES.values()
+                for prop, value in RIGIFY_LIMB_SWITCHES.items()]
+    switches += [(RIGIFY_HIPS, prop, value) for prop, value in RIGIFY_TORSO_SWITCHES.items()]
+    return RigifyControls(bone_map, proxy_map, proxy_names, parents, driven, aim_at,
+                          [b for b in RIGIFY_AT_REST if b in present and b not in driven], switches)
 
 
 def bone_map_from_json(data, source=None) -> BoneMap:
@@ -132,5 +263,5 @@ def save_bone_map(folder, bone_map: BoneMap):
     return path
 
 
-__all__ = ["BoneMap", "CHAINS", "REQUIRED_CHAINS", "auto_map", "bone_map_from_json", "read_bone_map",
+__all__ = ["BoneMap", "CHAINS", "REQUIRED_CHAINS", "RigifyControls", "auto_map", "is_generated_rigify", "rigify_controls", "bone_map_from_json", "read_bone_map",
            "save_bone_map"]
