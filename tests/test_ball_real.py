@@ -82,10 +82,10 @@ def test_every_ballplay_clip_is_solved_somewhere_and_none_refused(results):
 
 def test_dribbling_ball_error_and_bounces(results):
     s = bench_ball.summarise([r for r in results if r.group == "dribble"])
-    assert s.median <= 0.10 and s.p90 <= 0.30  # measured 0.096 / 0.288 (bounce grip; before 0.097 / 0.335)
-    assert s.recall >= 0.86 and s.precision >= 0.90  # measured 0.87 / 0.95 (first pass 0.80 / 0.95)
+    assert s.median <= 0.095 and s.p90 <= 0.29  # measured 0.093 / 0.281 (before bounce grip and pushes at frame 0: 0.097 / 0.335)
+    assert s.recall >= 0.85 and s.precision >= 0.90  # measured 0.86 / 0.95 (first pass 0.80 / 0.95)
     found, real, matched = s.bounces
-    assert matched >= 13 and s.bounce_ms <= 20  # measured 13 of 17, 7 ms (first pass 14)
+    assert matched >= 14 and s.bounce_ms <= 20  # measured 14 of 17, 9 ms (before 13)
 
 
 def test_dribble_releases_roll_off_the_fingertips(results):

@@ -157,7 +157,9 @@ class _Solver:
         active = np.argmax(activity, axis=1)
         releases = []
         for hand in (0, 1):
-            for f in _local_minima(vz[:, hand]):
+            # A clip may start mid-push: its speed peak is then at frame 0.
+            edge = [0] if len(vz) > 1 and vz[0, hand] < vz[1, hand] else []
+            for f in [*edge, *_local_minima(vz[:, hand])]:
                 dominant = activity[f, hand] >= ACTIVITY_RATIO_MIN * activity[f, 1 - hand]
                 if (active[f] == hand and dominant and activity[f, hand] >= ACTIVITY_MIN
                         and vz[f, hand] <= -RELEASE_SPEED_MIN
@@ -462,6 +464,12 @@ def solve_ball(points: BodyPoints, fps: float, settings: BallSettings = BallSett
             if found is None or found[5] > FLIGHT_COST_MAX:
                 # No flight the hands' velocities agree with: unknown until this hand (or both) has it.
                 start = start_hint if kind == "hold" else max(end - contact_min, release + 1)
+                if sv.last_push == 0 and len(sol.flights) == 0:
+                    # A push at the clip's first frame that no catch confirms: the hand may never
+                    # have had the ball (a catch clip starting with the hands moving): unknown too.
+                    sv.pos[:release + 1], sv.holder[:release + 1] = np.nan, -2
+                    sol.events = [e for e in sol.events if e[0] > release]
+                    release = -1
                 sol.notes.append(f"frames {release + 1}-{start - 1}: no one-bounce flight from the release at "
                                  f"frame {release} meets the hands' velocities at the next catch")
             else:
