@@ -10,6 +10,8 @@ import json
 from dataclasses import asdict, dataclass, fields
 from pathlib import Path
 
+from addon.core.train_presets import PRESET_HELP, PRESETS
+
 ARCHITECTURES = ("lmp", "mann", "pfnn", "mlp")  # = addon.core.runtime.gating.ARCHITECTURES (no import: no numpy here)
 
 
@@ -93,6 +95,13 @@ class TrainConfig:
         return {k: list(v) if isinstance(v, tuple) else v for k, v in asdict(self).items()}
 
     @classmethod
+    def from_preset(cls, name: str, **overrides) -> "TrainConfig":
+        """A preset's settings (addon/core/train_presets.py: quick, default, full), then `overrides`."""
+        if name not in PRESETS:
+            raise ValueError(f"unknown preset {name!r} (one of {', '.join(PRESETS)})")
+        return cls.from_json({**PRESETS[name], **overrides})
+
+    @classmethod
     def from_json(cls, data: dict) -> "TrainConfig":
         known = {f.name for f in fields(cls)}
         unknown = sorted(set(data) - known)
@@ -127,6 +136,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--validation-clips", nargs="+", metavar="NAME", help="clips held out for validation")
     parser.add_argument("--out", default=d.out, help=f"run folder (default {d.out})")
     parser.add_argument("--config", type=Path, help="JSON file of TrainConfig fields (flags override it)")
+    parser.add_argument("--preset", choices=tuple(PRESETS),
+                        help="settings to start from (--config and flags override them): "
+                             + "; ".join(f"{k}: {v}" for k, v in PRESET_HELP.items()))
     parser.add_argument("--resume", action="store_true", help="continue the run in --out from its last checkpoint")
     parser.add_argument("--device", choices=("cpu", "cuda"), help="cpu (default) or cuda")
     parser.add_argument("--architecture", choices=ARCHITECTURES,
@@ -144,6 +156,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--seed", type=int, help=f"random seed (default {d.seed})")
     parser.add_argument("--threads", type=int, help="torch CPU threads per process (default: torch's)")
     parser.add_argument("--float16", action="store_true", default=None, help="store the bundle in float16")
+    parser.add_argument("--no-float16", dest="float16", action="store_false",
+                        help="store the bundle in float32 (over a preset's float16)")
     parser.add_argument("--log-every", type=int, help="print a line every N steps")
     parser.add_argument("--no-progress", action="store_true", help="no progress bars")
     parser.add_argument("--progress-json", action="store_true",
@@ -151,17 +165,18 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def config_from_args(args) -> TrainConfig:
-    data = {}
+    preset = getattr(args, "preset", None)
+    data = {k: list(v) if isinstance(v, tuple) else v for k, v in PRESETS[preset].items()} if preset else {}
     saved = Path(args.out) / "config.json"
     if getattr(args, "resume", False) and not getattr(args, "config", None) and saved.is_file():
         args.config = saved  # resume with the run's own configuration
     if getattr(args, "config", None):
         try:
-            data = json.loads(Path(args.config).read_text(encoding="utf-8"))
+            data.update(json.loads(Path(args.config).read_text(encoding="utf-8")))
         except (OSError, ValueError) as exc:
             raise ValueError(f"{args.config}: cannot read the configuration ({exc})") from None
-    flags = {"dataset": args.dataset, "device": args.device, "architecture": getattr(args, "architecture", None), "epochs": args.epochs,
-             "control_epochs": args.control_epochs, "batch_size": args.batch_size, "lr": args.lr,
+    flags = {"dataset": args.dataset, "device": args.device, "architecture": getattr(args, "architecture", None),
+             "epochs": args.epochs, "control_epochs": args.control_epochs, "batch_size": args.batch_size, "lr": args.lr,
              "experts": args.experts, "hidden": args.hidden, "gating_hidden": args.gating_hidden,
              "dropout": args.dropout, "teacher_forcing": args.teacher_forcing, "seed": args.seed,
              "threads": args.threads, "float16": args.float16, "log_every": args.log_every}

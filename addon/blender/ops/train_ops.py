@@ -22,6 +22,7 @@ from pathlib import Path
 import bpy
 
 from ...core.errors import CourtsideError
+from ...core.train_presets import PRESETS, estimate_seconds, rows_for
 from ..data import prefs
 from ..data.network import load_into_scene
 from ..jobs.training import CANCELLED, FAILED, FINISHED, RUNNING, TrainingProgress, TrainingSession, checkpoint_info
@@ -57,6 +58,20 @@ def library_clips(scene) -> tuple[list[str], list[str]]:
     return paths, skipped
 
 
+def estimate(scene) -> tuple[float, int]:
+    """(seconds, dataset rows) a run with the scene's training settings is expected to take on its
+    BVH clips (`core.train_presets.estimate_seconds`: calibrated on 2 CPU cores; a guide only)."""
+    settings = scene.courtside.training
+    seconds = sum(float(entry.duration) for entry in scene.courtside.clips
+                  if entry.filepath and entry.filepath.lower().endswith(".bvh"))
+    rows = rows_for(seconds)
+    values = dict(PRESETS.get(settings.preset.lower(), {}))
+    values.update(epochs=settings.epochs, control_epochs=settings.control_epochs, experts=settings.experts,
+                  hidden=(settings.hidden, settings.hidden))
+    threads = settings.threads or (os.cpu_count() or 1)
+    return estimate_seconds(values, rows, threads=threads), rows
+
+
 def run_name(scene_name: str, paths) -> str:
     slug = re.sub(r"[^A-Za-z0-9_.-]+", "_", scene_name).strip("._") or "scene"
     digest = hashlib.sha1("\n".join(sorted(os.path.realpath(p) for p in paths)).encode("utf-8")).hexdigest()
@@ -88,7 +103,9 @@ def session_for_scene(context, *, run_folder_override: str = "", resume: bool = 
         sidecar_folder=prefs.sidecar_folder(context), epochs=settings.epochs,
         control_epochs=settings.control_epochs, experts=settings.experts, hidden=settings.hidden,
         seed=settings.seed, device=settings.device, threads=settings.threads or None, float16=settings.float16,
-        resume=resume, start_over=start_over)
+        resume=resume, start_over=start_over,
+        extra_args=() if settings.preset == 'CUSTOM' or resume else
+        ("--preset", settings.preset.lower()) + (() if settings.float16 else ("--no-float16",)))
     session.skipped = skipped
     return session
 

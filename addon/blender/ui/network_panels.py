@@ -5,6 +5,7 @@ import textwrap
 
 import bpy
 
+from ...core.train_presets import describe_estimate
 from ..data.network import default_network_path, network_path, network_status
 from ..jobs.training import CANCELLED, FAILED, FINISHED, checkpoint_info
 from ..ops import network_ops, train_ops
@@ -83,13 +84,16 @@ class COURTSIDE_PT_network_training(SidebarPanel, bpy.types.Panel):
         col = layout.column(align=True)
         col.use_property_split = True
         col.use_property_decorate = False
-        for name in ("epochs", "control_epochs", "experts", "hidden", "seed", "device", "threads", "float16",
-                     "run_folder"):
+        for name in ("preset", "epochs", "control_epochs", "experts", "hidden", "seed", "device", "threads",
+                     "float16", "run_folder"):
             col.prop(settings, name)
         paths, skipped = train_ops.library_clips(context.scene)
         info = layout.column(align=True)
         info.enabled = False
         info.label(text=f"{len(paths)} BVH clip(s) in the library" + (f", {len(skipped)} skipped" if skipped else ""))
+        if paths:
+            seconds, rows = train_ops.estimate(context.scene)
+            info.label(text=f"Estimated time: {describe_estimate(seconds)} ({rows} frames, CPU)", icon='TIME')
         folder = train_ops.run_folder(context, create=False)
         info.label(text=f"Run: {folder.name}", icon='FILE_FOLDER')
         checkpoint = checkpoint_info(folder)

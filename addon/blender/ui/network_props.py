@@ -4,6 +4,22 @@ from __future__ import annotations
 
 import bpy
 
+from ...core.train_presets import PRESET_HELP, PRESETS
+
+
+PRESET_ITEMS = [(name.upper(), name.title(), PRESET_HELP[name]) for name in PRESETS] + [
+    ('CUSTOM', "Custom", "Only the settings below (the trainer's defaults for the rest)")]
+
+
+def _apply_preset(self, context):
+    """Choosing a preset fills the settings it names (the trainer also gets `--preset`, for the rest)."""
+    values = PRESETS.get(self.preset.lower())
+    if not values:
+        return
+    self.epochs, self.control_epochs = values["epochs"], values["control_epochs"]
+    self.experts, self.hidden = values["experts"], values["hidden"][0]
+    self.float16 = bool(values.get("float16", False))
+
 
 class COURTSIDE_PG_network(bpy.types.PropertyGroup):
     """The loaded network: where its bundle is, and what it is (shown without reading the file)."""
@@ -30,6 +46,11 @@ class COURTSIDE_PG_network(bpy.types.PropertyGroup):
 
 class COURTSIDE_PG_training(bpy.types.PropertyGroup):
     """Settings of a training run (`courtside.train_network`); the trainer's own defaults otherwise."""
+
+    preset: bpy.props.EnumProperty(
+        name="Preset", default='FULL', update=_apply_preset,
+        description="Settings to start from; the fields below can still be changed",
+        items=PRESET_ITEMS)
 
     epochs: bpy.props.IntProperty(name="Epochs", default=70, min=0, soft_max=300,
                                   description="Motion network epochs (AdamWR cycles 10 + 20 + 40 = 70)")

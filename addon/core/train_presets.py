@@ -1,0 +1,78 @@
+"""Training presets (quick / default / full) and a time estimate, in plain Python (no numpy, no torch).
+
+`training/config.py` applies a preset under `--preset NAME` (flags and `--config` override it); the
+Blender Train panel offers the same presets and shows `estimate_seconds` before a run starts. The
+settings a preset does not name keep `TrainConfig`'s defaults (the reference's). docs/training.md
+gives each preset's measured time and validation loss on the CMU clips.
+"""
+from __future__ import annotations
+
+import math
+
+PRESETS = {
+    # a usable network from a small library in minutes: 4 experts of 128, one cosine cycle
+    "quick": {"experts": 4, "hidden": (128, 128), "gating_hidden": (64, 64), "epochs": 10, "control_epochs": 3,
+              "float16": True},
+    # the shipped default network's recipe (docs/training.md): 8 experts of 256, two cycles (10 + 20)
+    "default": {"experts": 8, "hidden": (256, 256), "epochs": 30, "control_epochs": 10, "float16": True},
+    # the paper's reference: 8 experts of 512, three cycles (10 + 20 + 40); `TrainConfig`'s defaults
+    "full": {"experts": 8, "hidden": (512, 512), "epochs": 70, "control_epochs": 10},
+}
+PRESET_NAMES = tuple(PRESETS)
+PRESET_HELP = {
+    "quick": "4 experts x 128, 10 epochs: minutes on a laptop for a small library",
+    "default": "8 experts x 256, 30 epochs: the shipped default network's recipe",
+    "full": "8 experts x 512, 70 epochs: the paper's reference (hours on a CPU; a GPU is better)",
+}
+
+# The estimate: rows of the dataset from seconds of mocap (30 Hz x mirrored x two frame shifts), and
+# seconds of a training step from its multiply-adds, calibrated on 2 shared CPU cores (docs/training.md).
+ROWS_PER_MOCAP_SECOND = 120.0
+SEQUENCE_LENGTH = 8
+DATASET_SECONDS_PER_ROW = 1.0e-3  # dataset build (analysis of clips without sidecars, features)
+STEP_OVERHEAD_S = 0.012  # per optimiser step of the 8-frame unroll, whatever the size
+STEP_S_PER_GMAC = 0.030  # forward + backward + AdamW per 1e9 multiply-adds of the forward pass, one thread
+CONTROL_STEP_S = 0.004  # one control-model step (batch 40, 221 -> 256 -> 110 -> 256 -> 221 + discriminator)
+THREAD_SPEEDUP = {1: 1.0, 2: 1.6}  # more threads: 1.6 x, measured with 2
+
+
+def rows_for(mocap_seconds: float) -> int:
+    return int(round(mocap_seconds * ROWS_PER_MOCAP_SECOND))
+
+
+def _macs_per_frame(settings: dict, inputs: int, gating: int, outputs: int) -> float:
+    experts, hidden = int(settings.get("experts", 8)), tuple(settings.get("hidden", (512, 512)))
+    gating_hidden = tuple(settings.get("gating_hidden", (128, 128)))
+    sizes = [inputs, *hidden, outputs]
+    motion = experts * sum(a * b for a, b in zip(sizes[:-1], sizes[1:]))
+    g_sizes = [gating, *gating_hidden, experts]
+    return motion + sum(a * b for a, b in zip(g_sizes[:-1], g_sizes[1:]))
+
+
+def estimate_seconds(settings: dict, rows: int, *, threads: int = 1, build_dataset: bool = True,
+                     inputs: int = 721, gating: int = 130, outputs: int = 576) -> float:
+    """Seconds a run with `settings` (TrainConfig fields) takes on `rows` dataset rows: the dataset
+    build, the motion epochs and the control epochs. A rough guide (+-30 % on the machine it was
+    calibrated on), not a promise; the default sizes are the CMU skeleton's layout."""
+    batch = int(settings.get("batch_size", 32))
+    epochs, control_epochs = int(settings.get("epochs", 70)), int(settings.get("control_epochs", 10))
+    sequences = max(rows - (SEQUENCE_LENGTH - 1) * 8, 0)  # about: 8-frame windows inside each clip
+    steps = sequences // batch
+    speedup = THREAD_SPEEDUP.get(threads, THREAD_SPEEDUP[2]) if threads != 1 else 1.0
+    gmacs = _macs_per_frame(settings, inputs, gating, outputs) * batch * SEQUENCE_LENGTH / 1e9
+    step = STEP_OVERHEAD_S + STEP_S_PER_GMAC * gmacs / speedup
+    control = int(rows * 0.93) // int(settings.get("control_batch_size", 40)) * CONTROL_STEP_S
+    total = epochs * steps * step + control_epochs * control
+    if build_dataset:
+        total += rows * DATASET_SECONDS_PER_ROW
+    return float(total)
+
+
+def describe_estimate(seconds: float) -> str:
+    if not math.isfinite(seconds) or seconds <= 0:
+        return "unknown"
+    if seconds < 90:
+        return f"about {int(round(seconds))} s"
+    if seconds < 5400:
+        return f"about {int(round(seconds / 60))} min"
+    return f"about {seconds / 3600:.1f} h"
