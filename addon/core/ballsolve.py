@@ -91,7 +91,8 @@ def _local_minima(x: np.ndarray) -> np.ndarray:
 
 
 class _Solver:
-    def __init__(self, points: BodyPoints, fps: float, settings: BallSettings):
+    def __init__(self, points: BodyPoints, fps: float, settings: BallSettings, edge_pushes: bool = True):
+        self.edge_pushes = edge_pushes
         self.p = points
         self.fps = fps
         self.s = settings
@@ -158,7 +159,7 @@ class _Solver:
         releases = []
         for hand in (0, 1):
             # A clip may start mid-push: its speed peak is then at frame 0.
-            edge = [0] if len(vz) > 1 and vz[0, hand] < vz[1, hand] else []
+            edge = [0] if self.edge_pushes and len(vz) > 1 and vz[0, hand] < vz[1, hand] else []
             for f in [*edge, *_local_minima(vz[:, hand])]:
                 dominant = activity[f, hand] >= ACTIVITY_RATIO_MIN * activity[f, 1 - hand]
                 if (active[f] == hand and dominant and activity[f, hand] >= ACTIVITY_MIN
@@ -410,8 +411,20 @@ class _Solver:
         return last, velocity - gravity * (last - push) / self.fps
 
 
+class _UnconfirmedEdgePush(Exception):
+    """A push at the clip's first frame that no catch confirms (the hand moving down may never have
+    had the ball, as in a catch clip): solve again without it."""
+
+
 def solve_ball(points: BodyPoints, fps: float, settings: BallSettings = BallSettings()) -> BallSolution:
-    sv = _Solver(points, fps, settings)
+    try:
+        return _solve(_Solver(points, fps, settings))
+    except _UnconfirmedEdgePush:
+        return _solve(_Solver(points, fps, settings, edge_pushes=False))
+
+
+def _solve(sv: "_Solver") -> BallSolution:
+    fps, settings = sv.fps, sv.s
     sol = sv.sol
     F = sv.frames
     hold_runs = sv.holds()
@@ -465,11 +478,7 @@ def solve_ball(points: BodyPoints, fps: float, settings: BallSettings = BallSett
                 # No flight the hands' velocities agree with: unknown until this hand (or both) has it.
                 start = start_hint if kind == "hold" else max(end - contact_min, release + 1)
                 if sv.last_push == 0 and len(sol.flights) == 0:
-                    # A push at the clip's first frame that no catch confirms: the hand may never
-                    # have had the ball (a catch clip starting with the hands moving): unknown too.
-                    sv.pos[:release + 1], sv.holder[:release + 1] = np.nan, -2
-                    sol.events = [e for e in sol.events if e[0] > release]
-                    release = -1
+                    raise _UnconfirmedEdgePush
                 sol.notes.append(f"frames {release + 1}-{start - 1}: no one-bounce flight from the release at "
                                  f"frame {release} meets the hands' velocities at the next catch")
             else:
