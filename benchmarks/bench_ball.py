@@ -163,7 +163,7 @@ def evaluate(c: ClipData) -> ClipResult:
     errors = np.linalg.norm(sol.positions[solved] - c.ball[solved], axis=1)
     # contacts from our ball, the way core.analysis computes them
     filled = np.where(solved[:, None], sol.positions, 1e6)
-    ours_hands = ball_contacts(points, filled, ContactSettings())[:, :2] & solved[:, None]
+    ours_hands = ball_contacts(points, filled, ContactSettings())[:, :2] & solved[:, None] & ~sol.resting[:, None]
     ours = ours_hands.any(axis=1)
     truth = c.contact
     tp_p = int(np.sum(ours & near(truth, TOLERANCE_FRAMES)))

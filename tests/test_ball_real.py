@@ -77,7 +77,7 @@ def test_every_ballplay_clip_is_solved_somewhere_and_none_refused(results):
     assert all(r.refused is None for r in results)
     summary = bench_ball.summarise(results)
     assert summary.recall >= 0.92 and summary.precision >= 0.84  # measured 0.93 / 0.87 (before: 0.24 / 0.70)
-    assert summary.catches[0] >= 16  # measured 17 of 58 (first pass 7)
+    assert summary.catches[0] >= 21  # measured 22 of 58 (before the grip rule 17, first pass 7)
 
 
 def test_dribbling_ball_error_and_bounces(results):
@@ -144,3 +144,17 @@ def test_a_throw_leaves_at_the_fingertips_flick_and_its_flight_is_reported_unsol
     assert (sol.holder[known + 1:] == -2).all() and any("shot's flight is unknown" in n for n in sol.notes)
     releases = [f for f, kind, _ in sol.events if kind == "release"]
     assert all(f < shots[0] - 30 for f in releases)  # dribbles before the gather only
+
+
+def test_a_resting_ball_is_in_no_hand_until_the_grip_lifts_it():
+    """Pick-up: the ball rests until the palms stop going down on it (the lowest point of the held
+    ball before it rises); reaching hands do not have it yet, so no hand contact there."""
+    clip = bench_ball.ballplay_clips(["pick_40__001_007pickle_pick_000"])[0]
+    points = bench_ball.points_of(clip)
+    sol = solve_ball(points, clip.fps)
+    lift = next(f for f, kind, _ in sol.events if kind == "pick")
+    assert sol.resting[:lift].all() and not sol.resting[lift:].any()
+    onset = int(np.argmax(clip.contact))
+    assert abs(lift - onset) <= 4  # measured 2 frames before the source flag (was 10 before the grip rule)
+    r = bench_ball.evaluate(clip)
+    assert r.catches == (1, 1)

@@ -93,6 +93,8 @@ def analyze_clip(clip: Clip, sidecar: dict | None = None, contact_settings: Cont
         known = ~np.isnan(ball).any(axis=-1)
         filled = np.where(known[:, None], ball, 1e6)  # unknown ball: far away, no contact
         contacts[:, 2:] = ball_contacts(points, filled, contact_settings, clip.source) & known[:, None]
+        if solution is not None:  # a resting ball is not in a hand until it is lifted (the grip)
+            contacts[:, 2:4] &= ~solution.resting[:, None]
     contacts = apply_overrides(contacts, stored.get("overrides", []), clip.source)
     report("labels")
     under = points.root if ball is None else np.where(np.isnan(ball), points.root, ball)

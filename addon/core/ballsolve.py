@@ -72,6 +72,7 @@ class BallSolution:
     flights: list = field(default_factory=list)  # (release frame, end frame, bounce frames...) per flight
     unsolved: list = field(default_factory=list)  # [start, end] inclusive frame ranges
     notes: list = field(default_factory=list)
+    resting: np.ndarray | None = None  # (F,) bool: lying still on the floor (no hand has it, one may touch it)
 
     @property
     def solved_fraction(self) -> float:
@@ -99,7 +100,7 @@ class _Solver:
         self.frames = len(points.palms)
         self.pos = np.full((self.frames, 3), np.nan)
         self.holder = np.full(self.frames, -2, dtype=np.int64)
-        self.sol = BallSolution(self.pos, self.holder)
+        self.sol = BallSolution(self.pos, self.holder, resting=np.zeros(self.frames, dtype=bool))
         sigma = 0.02 * fps
         self.vel = _smooth(points.palm_velocity, sigma)  # (F, 2, 3)
         self.height = points.height(points.palms)  # (F, 2)
@@ -311,11 +312,16 @@ class _Solver:
         height = self.p.height(track(frames)) - self.s.radius
         if height[0] > RESTING_HEIGHT:
             return start
-        lift = start + int(np.argmax(height > RESTING_HEIGHT / 2)) if (height > RESTING_HEIGHT / 2).any() else start
+        # The lift starts where the hands stop going down on it (the grip): the lowest point before
+        # it is clearly off the floor. Until then the ball rests; hands reaching it do not have it yet.
+        rising = height > np.minimum.accumulate(height) + RESTING_HEIGHT / 2
+        up = int(np.argmax(rising)) if rising.any() else len(height)
+        lift = start + int(np.argmin(height[:max(up, 1)]))
         rest = track(np.array([lift]))[0].copy()
         rest[2] = float(self.p.floor_at(rest)) + self.s.radius
         self.pos[:lift] = rest
         self.holder[:lift] = -1
+        self.sol.resting[:lift] = True
         self.sol.events.append((lift, "pick", "both" if kind == "hold" else ("left", "right")[hand]))
         return lift
 
