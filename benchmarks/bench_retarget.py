@@ -41,7 +41,7 @@ from addon.core.retarget import retarget  # noqa: E402
 from addon.core.runtime.metrics import foot_skating  # noqa: E402
 from addon.core.runtime.rig import skeleton_for_bundle  # noqa: E402
 from addon.core.synthesis import synthesize  # noqa: E402
-from retarget_rigs import TARGETS  # noqa: E402
+from retarget_rigs import TARGETS, enable_rigify  # noqa: E402
 
 LIMBS = [(f"{side}_{a}", f"{side}_{b}") for side in ("left", "right")
          for a, b in (("upper_arm", "forearm"), ("forearm", "hand"), ("upper_leg", "lower_leg"),
@@ -109,14 +109,173 @@ def measure(take, name, target) -> dict:
 def rigify_metarig():
     """Rigify's human metarig (the add-on the bpy wheel ships), its rest as a Skeleton."""
     import bpy
-    import addon_utils  # (Blender's own module: importable once bpy is)
 
     from addon.blender.jobs.retarget import target_skeleton
 
     bpy.ops.wm.read_factory_settings(use_empty=True)
-    addon_utils.enable("rigify", default_set=False)
+    enable_rigify()
     bpy.ops.object.armature_human_metarig_add()
     return target_skeleton(bpy.context.active_object)
+
+
+def rigify_generated():
+    """The rig Rigify generates from its human metarig (in the bpy module: enabled as a default add-on, else
+    its register() stops before declaring its rig parameters), the metarig removed; from an empty scene."""
+    import bpy
+
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    enable_rigify()
+    bpy.ops.object.armature_human_metarig_add()
+    metarig = bpy.context.active_object
+    bpy.ops.pose.rigify_generate()
+    rig = bpy.data.objects["rig"]
+    bpy.data.objects.remove(metarig)
+    bpy.context.view_layer.objects.active = rig
+    return rig
+
+
+DEF_LIMBS = {"upper_arm": "DEF-upper_arm", "forearm": "DEF-forearm", "hand": "DEF-hand", "upper_leg": "DEF-thigh",
+             "lower_leg": "DEF-shin", "foot": "DEF-foot", "toe": "DEF-toe"}
+
+
+def _def_sample(rig, frames):
+    """Evaluated DEF limb heads {chain: (F, 3)}, toe tips (F, 2, 3) and palm axes (F, 2, 3) of a Rigify rig."""
+    import bpy
+
+    from addon.blender.data.armature import sample_pose
+
+    names = [f"{b}.{s}" for s in "LR" for b in DEF_LIMBS.values()]
+    m = sample_pose(bpy.context.scene, rig, names, frames)
+    heads = {f"{side}_{part}": m[:, names.index(f"{b}.{s}"), :3, 3] for side, s in (("left", "L"), ("right", "R"))
+             for part, b in DEF_LIMBS.items()}
+    y = {n: m[:, names.index(n), :3, 1] / np.linalg.norm(m[:, names.index(n), :3, 1], axis=-1, keepdims=True)
+         for n in names}
+    toes = np.stack([heads[f"{side}_toe"] + y[f"DEF-toe.{s}"] * rig.data.bones[f"DEF-toe.{s}"].length
+                     for side, s in (("left", "L"), ("right", "R"))], axis=1)
+    hand_axes = np.stack([y[f"DEF-hand.{s}"] for s in "LR"], axis=1)
+    return heads, toes, hand_axes
+
+
+def measure_rigify_generated(take) -> dict:
+    """The take baked onto a generated Rigify rig's FK controls (jobs.retarget), measured on its DEF bones
+    as Blender evaluates them (the rig's constraints, the IK/FK switches the strip keys)."""
+    import bpy
+
+    from addon.blender.jobs.retarget import retarget_onto
+    from addon.core.retarget_map import auto_map
+    from addon.core.runtime.rig import HAND_OFFSET
+
+    rig = rigify_generated()
+    scene = bpy.context.scene
+    start = time.perf_counter()
+    out, baked = retarget_onto(scene, take, rig, frame_start=1)
+    seconds = time.perf_counter() - start
+    _, plain_baked = retarget_onto(scene, take, rig, ik=False, name="plain", frame_start=take.frames + 10)
+    heads, toes, hand_axes = _def_sample(rig, 1 + np.arange(take.frames))
+    plain_heads, _, _ = _def_sample(rig, take.frames + 10 + np.arange(take.frames))
+    src_vec = _bone_vectors(take, auto_map(take.skeleton))
+    def_vec = np.stack([heads[b] - heads[a] for a, b in LIMBS], axis=1)
+    before = _angles(src_vec, np.stack([plain_heads[b] - plain_heads[a] for a, b in LIMBS], axis=1))
+    after = _angles(src_vec, def_vec)
+    # ... and the DEF bones against the core's retarget onto the ORG bones (the control solve's error)
+    org_pos = out.take.world()[1]
+    org = {c: org_pos[:, out.take.skeleton.index(v[0])] for c, v in out.target_map.chains.items()}
+    solve = _angles(np.stack([org[b] - org[a] for a, b in LIMBS], axis=1), def_vec)
+    planted = np.isfinite(out.foot_goals[..., 0])
+    pin = np.linalg.norm(toes[planted] - out.foot_goals[planted], axis=-1) * 100
+    held = np.isfinite(out.palm_goals[..., 0])
+    palms = np.stack([heads[f"{side}_hand"] for side in ("left", "right")], axis=1) + \
+        out.leg_ratio * HAND_OFFSET * hand_axes
+    reach = np.linalg.norm(out.palms[held] - out.palm_goals[held], axis=-1) * 100
+    ball = np.broadcast_to(out.take.ball[:, None], palms.shape)
+    palm = np.linalg.norm(ball - palms - out.ball_offsets, axis=-1)[held] * 100
+    legs = [f"{s}_upper_leg" for s in ("left", "right")]
+    src_map = auto_map(take.skeleton)
+    hips_s = take.world()[1][:, [take.skeleton.index(src_map.chains[c][0]) for c in legs], 2].mean(axis=1)
+    hips_t = np.mean([heads[c][:, 2] for c in legs], axis=0)
+    return {"rig": "rigify_generated (DEF, evaluated)", "joints": len(rig.data.bones),
+            "spine_neck": f"{len(out.target_map.bones('spine'))}+{len(out.target_map.bones('neck'))}",
+            "leg_ratio": out.leg_ratio, "hips_height_ratio": float(np.mean(hips_t / hips_s)),
+            "dir_deg_transfer": [float(np.median(before)), float(before.max())],
+            "dir_deg_after_ik": [float(np.median(after)), float(after.max())],
+            "dir_deg_after_ik_legs_arms_p95": [float(np.percentile(after[:, LEG_BONES], 95)),
+                                               float(np.percentile(after[:, ARM_BONES], 95))],
+            "dir_deg_def_vs_org": [float(np.median(solve)), float(solve.max())],
+            "skating_target": foot_skating(toes, take.fps),
+            "skating_target_normalised": foot_skating(toes / out.leg_ratio, take.fps),
+            "skating_source": foot_skating(_toes(take, src_map), take.fps),
+            "pin_cm": [float(np.median(pin)), float(pin.max())], "pinned_frames": int(planted.sum()),
+            "palm_cm": [float(np.median(palm)), float(palm.max())], "held_frames": int(held.sum()),
+            "reach_cm": [float(np.median(reach)), float(reach.max())],
+            "reach_short_frames": int((reach > 1.0).sum()),
+            "ms": seconds * 1e3, "keyed_bones": len({fc.data_path.split('"')[1] for fc in _fcurves(baked.action)
+                                                     if fc.data_path.startswith("pose.bones")}),
+            "plain_strip": plain_baked.strip.name}
+
+
+def _fcurves(action):
+    from addon.blender.data import anim
+
+    container = anim.channelbag(action)
+    return list(container.fcurves) if container is not None else []
+
+
+def deform_mannequin(rig):
+    """A mannequin on a Rigify rig's DEF bones (what a character mesh is bound to), as "<rig> Body" so the
+    contact sheet uses it: the DEF bones in their anatomical hierarchy (a DEF bone under ORG-X hangs from
+    DEF-X), skinned by core.mannequin, an Armature modifier."""
+    import bpy
+
+    from addon.blender.data.mesh import MANNEQUIN_COLOR, MANNEQUIN_KEY, MANNEQUIN_SUFFIX
+    from addon.core.bonespace import skeleton_from_rest
+    from addon.core.mannequin import build_mannequin
+
+    bones = rig.data.bones
+    deform = [b.name for b in bones if b.name.startswith("DEF-")]
+
+    def parent_of(name):
+        bone = bones[name].parent
+        while bone is not None:
+            n = bone.name
+            candidate = n if n.startswith("DEF-") else "DEF-" + n[4:] if n.startswith("ORG-") else None
+            if candidate and candidate != name and candidate in bones:
+                return candidate
+            bone = bone.parent
+        return None
+
+    parent = {n: parent_of(n) for n in deform}
+    order = []
+
+    def visit(n):
+        if n is not None and n not in order:
+            visit(parent[n])
+            order.append(n)
+
+    for n in deform:
+        visit(n)
+    heads = np.array([bones[n].head_local for n in order])
+    tails = np.array([bones[n].tail_local for n in order])
+    parents = [order.index(parent[n]) if parent[n] else -1 for n in order]
+    leaves = [j not in parents for j in range(len(order))]
+    skeleton = skeleton_from_rest(order, parents, heads, tails, leaves, np.eye(4))
+    name = rig.name + MANNEQUIN_SUFFIX
+    mannequin = build_mannequin(skeleton, name=name)
+    mesh = bpy.data.meshes.new(name)
+    mesh.from_pydata(mannequin.points.tolist(), [], mannequin.face_indices.reshape(-1, 3).tolist())
+    mesh.shade_smooth()
+    body = bpy.data.objects.new(name, mesh)
+    body[MANNEQUIN_KEY] = True
+    for collection in rig.users_collection:
+        collection.objects.link(body)
+    body.parent = rig
+    body.color = MANNEQUIN_COLOR
+    groups = [body.vertex_groups.new(name=n) for n in skeleton.names]
+    for v, (joints, weights) in enumerate(zip(mannequin.joint_indices.tolist(), mannequin.joint_weights.tolist())):
+        for j, w in zip(joints, weights):
+            if w > 0.0:
+                groups[j].add([v], w, 'ADD')
+    body.modifiers.new("Armature", 'ARMATURE').object = rig
+    return body
 
 
 def sixty_bone_rig():
@@ -215,7 +374,7 @@ def blender_comparison(take) -> dict:
     return out
 
 
-def contact_sheets(take, folder: Path, cells: int = 4) -> list[Path]:
+def contact_sheets(take, folder: Path, cells: int = 4, only=None) -> list[Path]:
     """A Workbench contact sheet of the take on each rig (jobs.preview: the generated mannequin, the ball),
     and of the source, as <folder>/retarget_<rig>.png."""
     import bpy
@@ -225,15 +384,20 @@ def contact_sheets(take, folder: Path, cells: int = 4) -> list[Path]:
     from addon.blender.jobs.preview import render_contact_sheet
     from addon.blender.jobs.retarget import retarget_onto
 
-    rigs = dict(TARGETS, rigify_metarig=rigify_metarig)
+    rigs = dict(TARGETS, rigify_metarig=rigify_metarig, rigify_generated=rigify_generated)
+    if only:
+        rigs = {k: v for k, v in rigs.items() if k in only}
     frames = np.linspace(take.frames * 0.15, take.frames * 0.8, cells).round().astype(int)  # dribble .. stand
     written = []
-    for name in ["source"] + list(rigs):
+    for name in (["source"] if not only or "source" in only else []) + list(rigs):
         bpy.ops.wm.read_factory_settings(use_empty=True)
         shown = None
         if name == "rigify_metarig":
             rigify_metarig()  # (from an empty scene itself)
             shown = bpy.context.active_object
+        elif name == "rigify_generated":
+            shown = rigify_generated()  # (from an empty scene itself), its body on the DEF bones
+            deform_mannequin(shown)
         context, scene = bpy.context, bpy.context.scene
         scene.frame_start, scene.frame_end = 1, take.frames
         source = new_armature(context, take.skeleton, "CMU")
@@ -258,11 +422,12 @@ def main(argv=None) -> int:
                         "Courtside's route against Copy Rotation constraints + nla.bake (the bpy module)")
     parser.add_argument("--sheets", type=Path, metavar="DIR", help="instead: a contact sheet of the take on each "
                         "rig (Workbench, the bpy module) as DIR/retarget_<rig>.png")
+    parser.add_argument("--rigs", nargs="+", help="with --sheets: only these (source, mixamo, ..., rigify_generated)")
     args = parser.parse_args(argv)
     if args.sheets:
         bundle = load_bundle(shipped_folder("models") / "default.npz")
         take = synthesize(bundle, load_control_preset("showcase"), args.seconds, None, skeleton_for_bundle(bundle)).take
-        for path in contact_sheets(take, args.sheets):
+        for path in contact_sheets(take, args.sheets, only=args.rigs):
             print(path)
         return 0
     if args.blender:
@@ -277,6 +442,7 @@ def main(argv=None) -> int:
     take = synthesize(bundle, load_control_preset("showcase"), args.seconds, None, skeleton_for_bundle(bundle)).take
     rigs = dict(TARGETS, rigify_metarig=rigify_metarig)
     rows = [measure(take, name, build()) for name, build in rigs.items()]
+    rows.append(measure_rigify_generated(take))
     print(f"showcase: {take.frames} frames at {take.fps:g} fps, {len(take.skeleton)} joints (CMU)\n")
     print("| rig | joints | spine+neck | leg ratio | hips height ratio | direction deg, transfer (median / max) "
           "| after IK (median / max) | skating m/s target (normalised) / source | planted toe tip cm (median / max) "
@@ -291,6 +457,11 @@ def main(argv=None) -> int:
               f"| {r['pin_cm'][0]:.2f} / {r['pin_cm'][1]:.2f} ({r['pinned_frames']}) "
               f"| {r['palm_cm'][0]:.2f} / {r['palm_cm'][1]:.2f} ({r['held_frames']}) "
               f"| {r['reach_cm'][1]:.1f}; {r['reach_short_frames']} | {r['ms']:.0f} |")
+    for r in rows:
+        if "dir_deg_def_vs_org" in r:
+            print(f"\n{r['rig']}: DEF limb directions against the retarget on its ORG bones (the control solve): "
+                  f"median {r['dir_deg_def_vs_org'][0]:.1e}, max {r['dir_deg_def_vs_org'][1]:.1e} deg; "
+                  f"{r['keyed_bones']} bones keyed; ms: retarget onto the ORG bones + keys on the controls + bake")
     if args.json:
         args.json.write_text(json.dumps(rows, indent=2) + "\n")
     return 0

@@ -139,3 +139,19 @@ def rolled_rest(skeleton: Skeleton, seed: int = 3) -> np.ndarray:
     """Armature-space rest rotations (J, 4) with arbitrary bone rolls: what a studio rig's bones hold."""
     rng = np.random.default_rng(seed)
     return quat.normalize(rng.normal(size=(len(skeleton), 4)))
+
+
+def enable_rigify():
+    """Blender's Rigify add-on (in the bpy wheel's addons_core), enabled as a default add-on: its register()
+    reads its preferences, which exist only then; with default_set=False it stops before declaring its rig
+    parameters, the metarig can still be added but generating fails ('RigifyParameters' object has no
+    attribute 'make_custom_pivot'), and the half-registered add-on cannot be enabled again in the process.
+    Userprefs are not saved (use_preferences_save off)."""
+    import addon_utils
+    import bpy
+
+    bpy.context.preferences.use_preferences_save = False
+    module = addon_utils.enable("rigify", default_set=True)
+    if module is None or "rigify" not in bpy.context.preferences.addons:
+        raise RuntimeError("Blender's Rigify add-on could not be enabled (enabled earlier without default_set?)")
+    return module

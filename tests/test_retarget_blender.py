@@ -58,9 +58,9 @@ def test_retarget_take_bakes_what_core_computes(armature):
 def test_retarget_onto_rigify_human_metarig(armature):
     """Rigify's own human metarig (from the add-on the bpy wheel ships): spine.NNN torso, .L/.R limbs,
     rolled bones, face and finger bones left out of the map."""
-    import addon_utils
+    from retarget_rigs import enable_rigify
 
-    addon_utils.enable("rigify", default_set=False)
+    enable_rigify()
     bpy.ops.object.armature_human_metarig_add()
     target = bpy.context.active_object
     assert target.type == 'ARMATURE' and "spine.006" in target.data.bones

@@ -20,6 +20,7 @@ from addon.core.retarget_map import rigify_controls  # noqa: E402
 from addon.core.runtime.rig import HAND_OFFSET  # noqa: E402
 
 from blender_fixtures import registered  # noqa: E402,F401
+from retarget_rigs import enable_rigify  # noqa: E402
 
 DEF_LIMBS = {"upper_arm": "DEF-upper_arm", "forearm": "DEF-forearm", "hand": "DEF-hand", "upper_leg": "DEF-thigh",
              "lower_leg": "DEF-shin", "foot": "DEF-foot", "toe": "DEF-toe"}
@@ -46,14 +47,9 @@ def showcase():
 @pytest.fixture(scope="module")
 def rigify_blend(tmp_path_factory, registered):  # noqa: F811
     """A .blend with the rig Rigify generates from its human metarig (the add-on the bpy wheel ships in
-    addons_core). Rigify's register() reads its preferences, which exist only for an add-on enabled as a
-    default (default_set=True); without them it stops before it declares its rig parameters and generation
-    fails ('RigifyParameters' object has no attribute 'make_custom_pivot')."""
-    import addon_utils
-
+    addons_core), enabled as a default add-on (`retarget_rigs.enable_rigify` says why)."""
     bpy.ops.wm.read_factory_settings(use_empty=True)
-    bpy.context.preferences.use_preferences_save = False  # enabling as a default must not write userprefs
-    assert addon_utils.enable("rigify", default_set=True) is not None
+    enable_rigify()
     bpy.ops.object.armature_human_metarig_add()
     assert bpy.ops.pose.rigify_generate() == {'FINISHED'}
     rig = bpy.data.objects["rig"]
