@@ -174,3 +174,19 @@ def test_unknown_architecture_is_a_named_error(trained, tmp_path):
         save_bundle(tmp_path / "b.npz", bundle.weights, meta)
     problems = TrainConfig(dataset="d.npz", architecture="lstm").problems()
     assert any("architecture must be one of lmp, mann, pfnn, mlp" in p for p in problems)
+
+
+def test_architecture_flag_config_json_and_checkpoint_settings(tmp_path):
+    import argparse
+
+    from training.config import add_arguments, config_from_args
+
+    parser = argparse.ArgumentParser()
+    add_arguments(parser)
+    config = config_from_args(parser.parse_args(["d.npz", "--architecture", "pfnn", "--out", str(tmp_path)]))
+    assert config.architecture == "pfnn" and config.to_json()["architecture"] == "pfnn"
+    assert TrainConfig.from_json(config.to_json()).architecture == "pfnn"
+    assert config.checkpoint_settings()["architecture"] == "pfnn"  # a checkpoint of another one is refused
+    assert config_from_args(parser.parse_args(["d.npz"])).architecture == "lmp"
+    with pytest.raises(SystemExit):
+        parser.parse_args(["d.npz", "--architecture", "lstm"])
