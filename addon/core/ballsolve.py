@@ -38,6 +38,7 @@ HOLD_MIN_S = 0.1
 HOLD_FIT_STEPS = 5
 HOLD_GAP_S = 0.1  # palms parting for less than this keep the hold (marker noise, regrips)
 RESTING_HEIGHT = 0.1  # m above a resting ball's centre: a possession that starts this low picked it up
+GRIP_SEARCH_S = 0.5  # ... or comes down that low within this long (palms closing above the ball)
 SHOT_HEIGHT = 1.4  # m above the floor: a hold that ends this high and rising is a shot
 SHOT_RISE = 1.0  # m/s upward ball speed at the end of the hold
 RELEASE_FIT_S = 0.05  # the release velocity: slope of the held ball over this long before the release
@@ -51,6 +52,7 @@ CATCH_REACH = 0.15  # m: a free ball coming back this close to the dribbling han
 FINGER_REACH_M = 0.1  # a pushed ball leaves the fingertips once this far ahead of the braking palm
 FLIGHT_COST_MAX = 2.0  # m/s: a flight whose end velocities miss the hands' by more is no flight
 W_RELEASE_XY, W_CATCH, W_LATE = 0.5, 0.5, 0.0
+MAX_DROPPED_PUSHES = 3  # unconfirmed first pushes dropped before the clip is solved as it comes
 CARRY_TEST_S = 0.1  # after a hold, the hand whose ball stays within CATCH_REACH this long carries it
 
 
@@ -92,8 +94,8 @@ def _local_minima(x: np.ndarray) -> np.ndarray:
 
 
 class _Solver:
-    def __init__(self, points: BodyPoints, fps: float, settings: BallSettings, edge_pushes: bool = True):
-        self.edge_pushes = edge_pushes
+    def __init__(self, points: BodyPoints, fps: float, settings: BallSettings, dropped: frozenset = frozenset()):
+        self.dropped = dropped  # push frames found unconfirmed by an earlier solve: not pushes
         self.p = points
         self.fps = fps
         self.s = settings
@@ -160,7 +162,7 @@ class _Solver:
         releases = []
         for hand in (0, 1):
             # A clip may start mid-push: its speed peak is then at frame 0.
-            edge = [0] if self.edge_pushes and len(vz) > 1 and vz[0, hand] < vz[1, hand] else []
+            edge = [0] if len(vz) > 1 and vz[0, hand] < vz[1, hand] else []
             for f in [*edge, *_local_minima(vz[:, hand])]:
                 dominant = activity[f, hand] >= ACTIVITY_RATIO_MIN * activity[f, 1 - hand]
                 if (active[f] == hand and dominant and activity[f, hand] >= ACTIVITY_MIN
@@ -175,7 +177,7 @@ class _Solver:
                     kept[-1] = (f, hand)
                 continue
             kept.append((f, hand))
-        return kept
+        return [(f, hand) for f, hand in kept if f not in self.dropped]
 
     # ---- flights ----
     def solve_flight(self, release: int, start_pos, start_vel_hand, candidates, target_fn, target_vel_fn):
@@ -308,15 +310,17 @@ class _Solver:
         Returns the lift frame (the possession starts there) and writes the resting ball before
         it; returns `start` unchanged when the ball was not that low."""
         track = self.hold_ball if kind == "hold" else (lambda c: self.hand_ball(hand, c))
-        frames = np.arange(start, self.frames)
+        frames = np.arange(start, min(start + max(int(GRIP_SEARCH_S * self.fps), 1), self.frames))
         height = self.p.height(track(frames)) - self.s.radius
-        if height[0] > RESTING_HEIGHT:
-            return start
         # The lift starts where the hands stop going down on it (the grip): the lowest point before
         # it is clearly off the floor. Until then the ball rests; hands reaching it do not have it yet.
+        # (Palms closing above a ball on the floor start a hold before they reach it.)
         rising = height > np.minimum.accumulate(height) + RESTING_HEIGHT / 2
         up = int(np.argmax(rising)) if rising.any() else len(height)
-        lift = start + int(np.argmin(height[:max(up, 1)]))
+        grip = int(np.argmin(height[:max(up, 1)]))
+        if height[grip] > RESTING_HEIGHT:
+            return start
+        lift = start + grip
         rest = track(np.array([lift]))[0].copy()
         rest[2] = float(self.p.floor_at(rest)) + self.s.radius
         self.pos[:lift] = rest
@@ -417,19 +421,22 @@ class _Solver:
         return last, velocity - gravity * (last - push) / self.fps
 
 
-class _UnconfirmedEdgePush(Exception):
-    """A push at the clip's first frame that no catch confirms (the hand moving down may never have
-    had the ball, as in a catch clip): solve again without it."""
+class _UnconfirmedFirstPush(Exception):
+    """The clip's first possession is a push that no catch confirms: the hand moving down may never
+    have had the ball (it lay on the floor, or came from outside the clip). Solve again without it."""
 
 
 def solve_ball(points: BodyPoints, fps: float, settings: BallSettings = BallSettings()) -> BallSolution:
-    try:
-        return _solve(_Solver(points, fps, settings))
-    except _UnconfirmedEdgePush:
-        return _solve(_Solver(points, fps, settings, edge_pushes=False))
+    dropped = frozenset()
+    for _ in range(MAX_DROPPED_PUSHES):
+        try:
+            return _solve(_Solver(points, fps, settings, dropped))
+        except _UnconfirmedFirstPush as unconfirmed:
+            dropped = dropped | {unconfirmed.args[0]}
+    return _solve(_Solver(points, fps, settings, dropped), confirm=False)
 
 
-def _solve(sv: "_Solver") -> BallSolution:
+def _solve(sv: "_Solver", confirm: bool = True) -> BallSolution:
     fps, settings = sv.fps, sv.s
     sol = sv.sol
     F = sv.frames
@@ -483,8 +490,9 @@ def _solve(sv: "_Solver") -> BallSolution:
             if found is None or found[5] > FLIGHT_COST_MAX:
                 # No flight the hands' velocities agree with: unknown until this hand (or both) has it.
                 start = start_hint if kind == "hold" else max(end - contact_min, release + 1)
-                if sv.last_push == 0 and len(sol.flights) == 0:
-                    raise _UnconfirmedEdgePush
+                if confirm and len(sol.flights) == 0 and sv.last_push is not None and not any(
+                        e[1] in ("catch", "hold", "pick") for e in sol.events):
+                    raise _UnconfirmedFirstPush(sv.last_push)
                 sol.notes.append(f"frames {release + 1}-{start - 1}: no one-bounce flight from the release at "
                                  f"frame {release} meets the hands' velocities at the next catch")
             else:
