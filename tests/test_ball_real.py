@@ -77,7 +77,7 @@ def test_every_ballplay_clip_is_solved_somewhere_and_none_refused(results):
     assert all(r.refused is None for r in results)
     summary = bench_ball.summarise(results)
     assert summary.recall >= 0.92 and summary.precision >= 0.84  # measured 0.93 / 0.87 (before: 0.24 / 0.70)
-    assert summary.catches[0] >= 21  # measured 22 of 58 (before the grip rule 17, first pass 7)
+    assert summary.catches[0] >= 23  # measured 24 of 58 (before the grip rules 17, first pass 7)
 
 
 def test_dribbling_ball_error_and_bounces(results):
