@@ -223,7 +223,7 @@ def _fcurves(action):
 def deform_mannequin(rig):
     """A mannequin on a Rigify rig's DEF bones (what a character mesh is bound to), as "<rig> Body" so the
     contact sheet uses it: the DEF bones in their anatomical hierarchy (a DEF bone under ORG-X hangs from
-    DEF-X), skinned by core.mannequin, an Armature modifier."""
+    DEF-X), the face's left out, skinned by core.mannequin, an Armature modifier."""
     import bpy
 
     from addon.blender.data.mesh import MANNEQUIN_COLOR, MANNEQUIN_KEY, MANNEQUIN_SUFFIX
@@ -244,6 +244,14 @@ def deform_mannequin(rig):
         return None
 
     parent = {n: parent_of(n) for n in deform}
+
+    def under_head(n):  # the face's deform bones: the mannequin's head is one sphere along the head bone
+        n = parent[n]
+        while n is not None and n != "DEF-spine.006":
+            n = parent[n]
+        return n is not None
+
+    deform = [n for n in deform if not under_head(n)]
     order = []
 
     def visit(n):
