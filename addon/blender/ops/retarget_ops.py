@@ -3,7 +3,8 @@
  - `courtside.retarget_auto_map`: the bone map rows from the bone names (`core.roles`);
  - `courtside.retarget_save_map` / `courtside.retarget_load_map`: the rows as a JSON preset;
  - `courtside.retarget_take`: the source armature's take onto this one, baked to an Action and a strip
-   of its Courtside NLA track (`jobs.retarget`); UNDO. A refused target is reported, nothing changed.
+   of its Courtside NLA track (`jobs.retarget`; a generated Rigify rig: onto its FK controls, the limbs
+   switched to FK on the strip); UNDO. A refused target is reported, nothing changed.
 """
 from __future__ import annotations
 
@@ -36,6 +37,11 @@ def set_rows(obj, bone_map: BoneMap) -> None:
         row.chain = chain
         row.bones = f"{MULTI_SEPARATOR} ".join(bone_map.bones(chain))
     settings.active_row = 0
+
+
+def is_rigify_rig(obj) -> bool:
+    """A rig Rigify generated: the take goes onto its FK controls (for the panel's note)."""
+    return job.is_rigify_rig(obj)
 
 
 class _OnArmature:
@@ -124,7 +130,9 @@ class COURTSIDE_OT_retarget_take(_OnArmature, bpy.types.Operator):
                                               **bake_options(context, take))
         finally:
             wm.progress_end()
-        self.report({'INFO'}, f"Retargeted '{take.name}' onto '{obj.name}' as '{baked.action.name}' "
+        onto = f"'{obj.name}''s FK controls (limbs switched to FK on the strip)" if job.is_rigify_rig(obj) \
+            else f"'{obj.name}'"
+        self.report({'INFO'}, f"Retargeted '{take.name}' onto {onto} as '{baked.action.name}' "
                               f"(leg ratio {result.leg_ratio:.3f}, frames {baked.frame_start}-{baked.frame_end:g})")
         return {'FINISHED'}
 

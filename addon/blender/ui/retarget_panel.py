@@ -32,6 +32,8 @@ class COURTSIDE_PT_retarget(SidebarPanel, bpy.types.Panel):
             return
         settings = obj.courtside_retarget
         layout.label(text=f"Onto: {obj.name}", icon='ARMATURE_DATA')
+        if retarget_ops.is_rigify_rig(obj):
+            layout.label(text="Rigify rig: keys its FK controls, limbs in FK", icon='INFO')
         layout.prop(settings, "source")
         row = layout.row(align=True)
         row.operator(retarget_ops.COURTSIDE_OT_retarget_auto_map.bl_idname, icon='AUTO')
