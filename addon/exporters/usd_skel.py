@@ -31,6 +31,7 @@ from ..core.contacts import CONTACT_BONES
 from ..core.atomic import NO_SPACE, write_atomic_path
 from ..core.errors import CourtsideError
 from ..core.labels import LABELS
+from ..core.skeleton import Skeleton
 from ..core.skinning import SkinnedMesh
 from ..core.take import Take
 from .usd_mesh import check_mesh, write_skinned_mesh
@@ -412,6 +413,93 @@ def read_usd_world_positions(path, variant: str | None = None, *, variant_set: s
     return out
 
 
+def _from_file_axes(v: np.ndarray, y_up: bool) -> np.ndarray:
+    """File axes -> Courtside's Z up on vectors (..., 3): the inverse of `_turn` for a Y-up file."""
+    return np.stack([v[..., 0], -v[..., 2], v[..., 1]], axis=-1) if y_up else v
+
+
+def read_usd_take(path, variant: str | None = None, *, variant_set: str = "clip") -> Take:
+    """A Courtside UsdSkel export (`write_usd`) read back as a Take: its joints (their original names,
+    `courtside:jointNames`), rest offsets, local rotations and translations, the `courtside:*` signal
+    curves (contacts, phases, labels) and the ball (NaN where it is invisible), in Courtside's Z-up axes
+    even from a Y-up file. `variant`: the take, when the file holds several. The take's name is the one it
+    was written with (`courtside:takeName`), else the variant's.
+
+    The reverse of the writer, read through USD's attributes (not its skeleton evaluation, which
+    `read_usd_world_positions` is: compare the two to check a file). Every problem is a CourtsideError
+    naming the file: not a SkelRoot, no take of that name, several takes and none picked, no animation.
+    """
+    Gf, Sdf, Tf, Usd, UsdGeom, UsdSkel, Vt = _pxr()
+    path = Path(path)
+    stage = _open(path)
+    prim = _skel_root(stage, path)
+    sets = prim.GetVariantSets()
+    chosen = None
+    if sets.HasVariantSet(variant_set):
+        names = list(sets.GetVariantSet(variant_set).GetVariantNames())
+        if variant is None and len(names) > 1:
+            raise CourtsideError(f"the file holds several takes; pick one by its variant ({', '.join(names)})", path)
+        if variant is not None and variant not in names:
+            raise CourtsideError(f"no take '{variant}' (has: {', '.join(names)})", path)
+        chosen = variant or names[0]
+        stage.SetEditTarget(stage.GetSessionLayer())  # select without touching the file's layer
+        sets.GetVariantSet(variant_set).SetVariantSelection(chosen)
+    elif variant is not None:
+        raise CourtsideError(f"no variant set '{variant_set}' to pick '{variant}' from", path)
+    y_up = UsdGeom.GetStageUpAxis(stage) == UsdGeom.Tokens.y
+    skel_prim = next((p for p in Usd.PrimRange(prim) if p.IsA(UsdSkel.Skeleton)), None)
+    anim_prim = next((p for p in Usd.PrimRange(prim) if p.IsA(UsdSkel.Animation)), None)
+    if skel_prim is None or anim_prim is None:
+        raise CourtsideError("the SkelRoot holds no Skeleton with an animation", path)
+    skel, anim = UsdSkel.Skeleton(skel_prim), UsdSkel.Animation(anim_prim)
+    joints = [str(j) for j in skel.GetJointsAttr().Get()]
+    names_attr = skel_prim.GetAttribute("courtside:jointNames")
+    names = list(names_attr.Get()) if names_attr and names_attr.HasValue() else [j.rsplit("/", 1)[-1] for j in joints]
+    index = {j: k for k, j in enumerate(joints)}
+    parents = np.array([index.get(j.rsplit("/", 1)[0], -1) if "/" in j else -1 for j in joints])
+    anim_joints = [str(j) for j in anim.GetJointsAttr().Get()]
+    if anim_joints != joints:
+        raise CourtsideError("the animation's joints are not the skeleton's, in its order", path)
+    rest = np.array(skel.GetRestTransformsAttr().Get(), dtype=np.float64)  # (J, 4, 4), row vectors
+    offsets = rest[:, 3, :3].copy()
+    roots = np.flatnonzero(parents < 0)
+    offsets[roots] = _from_file_axes(offsets[roots], y_up)
+    skeleton = Skeleton(names, parents, offsets)
+    times = anim.GetRotationsAttr().GetTimeSamples()
+    if not times:
+        raise CourtsideError("the animation has no time samples", path)
+    rot = np.array([np.array(anim.GetRotationsAttr().Get(t)) for t in times], dtype=np.float64)[..., [3, 0, 1, 2]]
+    trans = np.array([np.array(anim.GetTranslationsAttr().Get(t)) for t in times], dtype=np.float64)
+    if y_up:
+        rot[:, roots] = quat.multiply(quat.conjugate(_Z_TO_Y), rot[:, roots])
+        trans[:, roots] = _from_file_axes(trans[:, roots], y_up)
+    fps = float(anim_prim.GetCustomDataByKey("courtside:fps") or stage.GetTimeCodesPerSecond())
+    take_name = anim_prim.GetCustomDataByKey("courtside:takeName") or chosen or path.stem
+
+    def curves(names_):
+        attrs = [anim_prim.GetAttribute(f"courtside:{n}") for n in names_]
+        if not all(a and a.HasValue() for a in attrs):
+            return None
+        return np.array([[a.Get(t) for a in attrs] for t in times], dtype=np.float64)
+
+    contacts = curves([f"contact_{bone}" for bone in CONTACT_BONES])
+    phases = curves([f"phase_{bone}_{part}" for bone in CONTACT_BONES for part in ("sin", "cos")])
+    phases = None if phases is None else phases.reshape(len(times), len(CONTACT_BONES), 2)
+    labels = curves([f"label_{label}" for label in LABELS])
+    ball = None
+    ball_prim = next((p for p in Usd.PrimRange(prim) if p.GetName() == "Ball" and p.IsA(UsdGeom.Xform)), None)
+    if ball_prim is not None:
+        cache = UsdGeom.XformCache()
+        ball = []
+        for t in times:
+            cache.SetTime(t)
+            seen = UsdGeom.Imageable(ball_prim).ComputeVisibility(t) != UsdGeom.Tokens.invisible
+            ball.append(np.array(cache.GetLocalToWorldTransform(ball_prim))[3, :3] if seen else [np.nan] * 3)
+        ball = _from_file_axes(np.array(ball, dtype=np.float64), y_up)
+    return Take(name=str(take_name), skeleton=skeleton, rotations=quat.normalize(rot), translations=trans, fps=fps,
+                ball=ball, contacts=contacts, phases=phases, labels=labels).validate()
+
+
 @dataclass
 class ValidationReport:
     """What USD's validation framework said about a file."""
@@ -480,5 +568,5 @@ def validate_usd(path) -> list[str]:
     return usd_validation_report(path).errors
 
 
-__all__ = ["write_usd", "read_usd_world_positions", "validate_usd", "usd_validation_report", "ValidationReport",
+__all__ = ["write_usd", "read_usd_take", "read_usd_world_positions", "validate_usd", "usd_validation_report", "ValidationReport",
            "usd_names", "joint_paths", "USD_EXTENSIONS", "BALL_RADIUS"]

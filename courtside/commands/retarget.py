@@ -11,11 +11,11 @@ missing, and nothing is written.
 from __future__ import annotations
 
 import sys
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 
-from addon.core import quat
 from addon.core.bvh import read_bvh
 from addon.core.clip import clip_from_bvh
 from addon.core.contacts import CONTACT_BONES, ContactSettings, ball_contacts, body_points, foot_contacts
@@ -136,57 +136,10 @@ def _bvh_take(path: Path) -> Take:
 
 
 def _usd_take(path: Path, variant: str | None) -> Take:
-    """A Courtside UsdSkel export as a take: joints, rest, animation, contact curves and the ball."""
-    from pxr import Usd, UsdGeom, UsdSkel
+    """A Courtside UsdSkel export as a take (`addon.exporters.usd_skel.read_usd_take`), named after the file."""
+    from addon.exporters.usd_skel import read_usd_take
 
-    stage = Usd.Stage.Open(str(path)) if path.is_file() else None
-    if stage is None:
-        raise CourtsideError("USD cannot open the file", path)
-    prim = stage.GetDefaultPrim()
-    if not prim or not prim.IsA(UsdSkel.Root):
-        raise CourtsideError("the file's default prim is not a SkelRoot (not a Courtside export?)", path)
-    sets = prim.GetVariantSets()
-    if sets.HasVariantSet("clip"):
-        names = sets.GetVariantSet("clip").GetVariantNames()
-        if variant is None and len(names) > 1:
-            raise CourtsideError(f"the file holds several takes; pick one with --variant ({', '.join(names)})", path)
-        if variant is not None and variant not in names:
-            raise CourtsideError(f"no take '{variant}' (has: {', '.join(names)})", path)
-        stage.SetEditTarget(stage.GetSessionLayer())
-        sets.GetVariantSet("clip").SetVariantSelection(variant or names[0])
-    if UsdGeom.GetStageUpAxis(stage) != UsdGeom.Tokens.z:
-        raise CourtsideError("only Z-up Courtside exports are read (export with --up-axis Z)", path)
-    skel_prim = next((p for p in Usd.PrimRange(prim) if p.IsA(UsdSkel.Skeleton)), None)
-    anim_prim = next((p for p in Usd.PrimRange(prim) if p.IsA(UsdSkel.Animation)), None)
-    if skel_prim is None or anim_prim is None:
-        raise CourtsideError("the SkelRoot holds no Skeleton with an animation", path)
-    skel, anim = UsdSkel.Skeleton(skel_prim), UsdSkel.Animation(anim_prim)
-    joints = list(skel.GetJointsAttr().Get())
-    names_attr = skel_prim.GetAttribute("courtside:jointNames")
-    names = list(names_attr.Get()) if names_attr and names_attr.HasValue() else [j.rsplit("/", 1)[-1] for j in joints]
-    parents = [joints.index(j.rsplit("/", 1)[0]) if "/" in j else -1 for j in joints]
-    rest = np.array(skel.GetRestTransformsAttr().Get())  # (J, 4, 4), row vectors
-    skeleton = Skeleton(names, parents, rest[:, 3, :3])
-    times = anim.GetRotationsAttr().GetTimeSamples()
-    rot = np.array([np.array(anim.GetRotationsAttr().Get(t)) for t in times], dtype=np.float64)[..., [3, 0, 1, 2]]
-    trans = np.array([np.array(anim.GetTranslationsAttr().Get(t)) for t in times], dtype=np.float64)
-    fps = float(anim_prim.GetCustomDataByKey("courtside:fps") or stage.GetTimeCodesPerSecond())
-    contacts = None
-    curves = [anim_prim.GetAttribute(f"courtside:contact_{bone}") for bone in CONTACT_BONES]
-    if all(c and c.HasValue() for c in curves):
-        contacts = np.array([[c.Get(t) for c in curves] for t in times], dtype=np.float64)
-    ball = None
-    ball_prim = next((p for p in Usd.PrimRange(prim) if p.GetName() == "Ball" and p.IsA(UsdGeom.Xform)), None)
-    if ball_prim is not None:
-        xform, cache = UsdGeom.Xformable(ball_prim), UsdGeom.XformCache()
-        ball = []
-        for t in times:
-            cache.SetTime(t)
-            seen = UsdGeom.Imageable(ball_prim).ComputeVisibility(t) != UsdGeom.Tokens.invisible
-            ball.append(np.array(cache.GetLocalToWorldTransform(xform.GetPrim()))[3, :3] if seen else [np.nan] * 3)
-        ball = np.array(ball, dtype=np.float64)
-    return Take(name=path.stem, skeleton=skeleton, rotations=quat.normalize(rot), translations=trans, fps=fps,
-                ball=ball, contacts=contacts).validate()
+    return replace(read_usd_take(path, variant), name=path.stem)
 
 
 def read_target(path: Path, armature: str | None = None) -> Skeleton:
