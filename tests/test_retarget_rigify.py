@@ -182,3 +182,39 @@ def _fcurves(action):
 
     container = anim.channelbag(action)
     return list(container.fcurves) if container is not None else []
+
+
+def test_courtside_retarget_bakes_onto_a_generated_rig_in_a_blend(rigify_blend, tmp_path):
+    """`courtside retarget --target rig.blend --out FILE.blend` bakes onto the controls (Blender in its own
+    process); `--out FILE.bvh` (the core transfer onto the whole rig) is refused with the reason."""
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    from courtside.cli import main
+
+    repo = Path(__file__).resolve().parents[1]
+    show = tmp_path / "show.bvh"
+    assert main(["synthesize", "--controls", "showcase", "--seconds", "2", "--out", str(show), "--quiet"]) == 0
+
+    def run(out):
+        return subprocess.run([sys.executable, "-m", "courtside", "retarget", "--take", str(show), "--target",
+                               str(rigify_blend), "--armature", "rig", "--out", str(out)], cwd=repo,
+                              capture_output=True, text=True, timeout=300)
+
+    refused = run(tmp_path / "out.bvh")
+    assert refused.returncode == 1 and "generated Rigify rig" in refused.stderr and not (tmp_path / "out.bvh").exists()
+    baked = tmp_path / "baked.blend"
+    done = run(baked)
+    assert done.returncode == 0 and "baked onto 'rig'" in done.stdout, done.stderr[-2000:]
+    check = subprocess.run([sys.executable, "-c", f"""
+import bpy
+bpy.ops.wm.open_mainfile(filepath={str(baked)!r})
+rig = bpy.data.objects["rig"]
+strip = rig.animation_data.nla_tracks[0].strips[0]
+bpy.context.scene.frame_set(int(strip.frame_start) + 20)
+print("IK_FK", rig.pose.bones["thigh_parent.L"]["IK_FK"], rig.pose.bones["upper_arm_parent.R"]["IK_FK"])
+shin, fk = rig.pose.bones["DEF-shin.L"], rig.pose.bones["shin_fk.L"]
+print("FOLLOWS", (shin.head - fk.head).length < 1e-4, fk.rotation_quaternion.angle > 1e-3)
+"""], capture_output=True, text=True, timeout=300)
+    assert "IK_FK 1.0 1.0" in check.stdout and "FOLLOWS True True" in check.stdout, check.stdout[-2000:] + check.stderr[-2000:]
