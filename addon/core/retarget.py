@@ -20,6 +20,9 @@ is that ratio of the source's whatever the height of each rig's hips joint above
 source's scaled the same way (the foot keeps its rotation), and moves a hand that holds the ball (its hand contact)
 so that the ball sits on its palm where it sat on the source's; where the arm cannot reach (other
 arm proportions), the ball moves onto the palm instead, faded in and out around the hold.
+
+A control rig (Rigify's generated rig) is retargeted onto its ORG bones; `control_take` turns that into
+keys on the controls that drive them.
 """
 from __future__ import annotations
 

@@ -9,6 +9,10 @@ rigs (`spine`: hips to neck, `neck`: spine to head). `auto_map` builds one from 
      "chains": {"hips": ["pelvis"], "spine": ["spine_01", "spine_02"], ...}}
 
 Every field is checked on reading (the error names the file and the field) and before writing.
+
+A rig that Rigify generated (`is_generated_rigify`: MCH- and ORG- bones) is mapped to its FK controls
+(`rigify_controls`): their chains, the ORG bones they move (the body the retarget poses, in the metarig's
+hierarchy), and the IK/FK and follow switches its strip keys.
 """
 from __future__ import annotations
 
