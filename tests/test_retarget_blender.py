@@ -8,6 +8,8 @@ import pytest
 
 bpy = pytest.importorskip("bpy")
 
+pytestmark = pytest.mark.blender
+
 from addon.blender.data import takes as take_data  # noqa: E402
 from addon.blender.jobs.retarget import target_skeleton  # noqa: E402
 from addon.blender.ops import retarget_ops  # noqa: E402

@@ -87,6 +87,7 @@ def test_bone_map_preset_that_leaves_chains_empty(takes, tmp_path, capsys):
     assert "no bones for left_foot, right_hand" in capsys.readouterr().err and not out.exists()
 
 
+@pytest.mark.blender
 def test_blend_rig_through_blender(takes, tmp_path):
     """A .blend with two armatures (bones from the Unreal-named test rig, rolled; one in centimetres),
     read by Blender: the one picked is retargeted onto, the centimetre one refused; the same rig as FBX."""

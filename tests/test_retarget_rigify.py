@@ -10,6 +10,8 @@ import pytest
 
 bpy = pytest.importorskip("bpy")
 
+pytestmark = pytest.mark.blender
+
 from addon.blender.data.armature import sample_pose  # noqa: E402
 from addon.blender.data.convert import new_armature  # noqa: E402
 from addon.blender.data.takes import baked_strips  # noqa: E402
