@@ -104,7 +104,9 @@ def test_rigify_rig_from_the_wheel_has_the_fk_switches(rigify_blend):
 
 
 def test_take_on_the_fk_controls_moves_the_deform_bones_as_the_source(rigify_blend, showcase):
+    """The rig object moved, turned and scaled: the bones point the source's way in the world all the same."""
     rig = _open(rigify_blend)
+    rig.location, rig.rotation_euler, rig.scale = (1.0, 2.0, 0.0), (0.0, 0.0, np.radians(90.0)), (1.1, 1.1, 1.1)
     source = _source(showcase)
     bpy.context.view_layer.objects.active = rig
     rig.courtside_retarget.source = source
