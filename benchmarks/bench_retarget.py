@@ -1,7 +1,8 @@
 """Retargeting the showcase performance onto the test rigs (tests/retarget_rigs.py: Mixamo-named with
 A-pose arms, Unreal-named with 5 spine + 2 neck bones and longer legs, Blender-named 1.2 times larger,
-3ds Max Biped-named with 1 spine + 1 neck bone) and Rigify's human metarig (through the bpy module),
-measured per rig:
+3ds Max Biped-named with 1 spine + 1 neck bone), Rigify's human metarig and the rig Rigify generates from
+it (through the bpy module; baked onto its FK controls, measured on its DEF bones as Blender evaluates
+them), measured per rig:
 
 - limb bone directions against the source (upper arm, forearm, upper leg, lower leg, foot; degrees,
   median and max over bones and frames), after the rotation transfer alone and after the IK;
@@ -17,6 +18,7 @@ With --blender instead: 1,800 frames onto a 60-bone rig with odd bone rolls, Cou
 retarget, bake) against Copy Rotation constraints + nla.bake, times and directions read back.
 
 Run: python benchmarks/bench_retarget.py [--seconds 14] [--json FILE] [--blender]
+     python benchmarks/bench_retarget.py --sheets DIR [--rigs source mixamo ... rigify_generated]
 """
 from __future__ import annotations
 
