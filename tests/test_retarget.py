@@ -1,5 +1,7 @@
 """Retargeting onto other humanoids (core.retarget), against analytic cases: the source's own
 skeleton, A-pose arms and bone rolls, other chain counts, other proportions, planted feet, a held ball."""
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
@@ -160,15 +162,57 @@ def test_bad_targets_name_what_is_missing(showcase):
         retarget(showcase, unreal_rig(), target_map=partial)
 
 
-def test_root_motion_moves_the_root_and_keeps_the_world(showcase):
+def _yaw(q):
+    """The angle about z of pure yaw quaternions, unwrapped."""
+    return np.unwrap(2.0 * np.arctan2(q[:, 3], q[:, 0]))
+
+
+def test_root_motion_is_the_ground_projection_and_keeps_the_world(showcase):
+    from addon.core.retarget import facing_yaw, with_root_motion
+
+    result = retarget(showcase, unreal_rig())
+    out = result.take
+    moved = with_root_motion(out, result.target_map)
+    root, pelvis = out.skeleton.index("root"), out.skeleton.index("pelvis")
+    body = [j for j in range(len(out.skeleton)) if j != root]  # the root bone itself now travels
+    w_in, p_in = out.world()
+    w_out, p_out = moved.world()
+    np.testing.assert_allclose(p_out[:, body], p_in[:, body], atol=1e-9)
+    np.testing.assert_allclose(quat.to_matrix(w_out[:, body]), quat.to_matrix(w_in[:, body]), atol=1e-12)
+    # The root: on the floor under the pelvis, turned about the up axis only.
+    np.testing.assert_array_equal(moved.translations[:, root, 2], 0.0)
+    np.testing.assert_allclose(moved.translations[:, root, :2], p_in[:, pelvis, :2], atol=1e-12)
+    np.testing.assert_allclose(moved.rotations[:, root, 1:3], 0.0, atol=1e-12)
+    assert np.ptp(moved.translations[:, root, :2], axis=0).max() > 0.2
+    # The pelvis keeps its height above the root and the rest of its rotation.
+    np.testing.assert_allclose(moved.translations[:, pelvis, 2], p_in[:, pelvis, 2], atol=1e-12)
+    # The yaw follows the body's facing, smoothed: within a few degrees, with less than half its wobble.
+    yaw, facing = _yaw(moved.rotations[:, root]), facing_yaw(out, result.target_map)
+    assert np.degrees(np.abs(yaw - facing).max()) < 10.0
+    wobble = [np.sqrt(np.mean(np.diff(y, 2) ** 2)) for y in (yaw, facing)]
+    assert wobble[0] < 0.5 * wobble[1]
+    raw = with_root_motion(out, result.target_map, yaw_smoothing_s=0.0)
+    np.testing.assert_allclose(_yaw(raw.rotations[:, root]), facing, atol=1e-12)
+    # Another floor: the root stands on it.
+    np.testing.assert_array_equal(with_root_motion(out, result.target_map, floor=0.05).translations[:, root, 2], 0.05)
+    assert with_root_motion(showcase) is showcase  # the hips are the root already
+
+
+def test_root_yaw_turns_with_the_body(showcase):
+    """The whole take turned by a steady spin about the floor's origin: the root's yaw turns by exactly
+    that spin (the smoothing passes a steady turn unchanged, to the first and last frame), its place with it."""
     from addon.core.retarget import with_root_motion
 
     out = retarget(showcase, unreal_rig()).take
-    moved = with_root_motion(out)
-    root, pelvis = out.skeleton.index("root"), out.skeleton.index("pelvis")
-    body = [j for j in range(len(out.skeleton)) if j != root]  # the root bone itself now travels
-    np.testing.assert_allclose(moved.world()[1][:, body], out.world()[1][:, body], atol=1e-12)
-    np.testing.assert_array_equal(moved.translations[:, pelvis], np.broadcast_to(out.skeleton.offsets[pelvis],
-                                                                                 (out.frames, 3)))
-    assert np.ptp(moved.translations[:, root, :2], axis=0).max() > 0.2
-    assert with_root_motion(showcase) is showcase  # the hips are the root already
+    root = out.skeleton.index("root")
+    spin = np.linspace(0.0, 3.0 * np.pi, out.frames)  # one and a half turns
+    turn = quat.from_axis_angle(np.array([0.0, 0.0, 1.0]), spin)
+    rotations, translations = out.rotations.copy(), out.translations.copy()
+    rotations[:, root] = quat.multiply(turn, rotations[:, root])
+    translations[:, root] = quat.rotate(turn, translations[:, root])
+    spun = replace(out, rotations=rotations, translations=translations)
+    a, b = with_root_motion(out), with_root_motion(spun)
+    np.testing.assert_allclose(_yaw(b.rotations[:, root]) - _yaw(a.rotations[:, root]), spin, atol=1e-9)
+    np.testing.assert_allclose(b.translations[:, root], quat.rotate(turn, a.translations[:, root]), atol=1e-9)
+    body = [j for j in range(len(out.skeleton)) if j != root]
+    np.testing.assert_allclose(b.world()[1][:, body], spun.world()[1][:, body], atol=1e-9)

@@ -48,13 +48,18 @@ def test_retarget_take_bakes_what_core_computes(armature):
     baked = take_data.take_from_armature(bpy.context.scene, target, strips[0])
     expected = retarget(take_data.take_from_armature(bpy.context.scene, source), target_skeleton(target)).take
     assert baked.frames == expected.frames
-    # The body as core computes it; the root bone carries the pelvis's motion (root motion).
+    # The body as core computes it; the root bone carries the ground projection of the pelvis's motion
+    # (root motion): on the floor under the pelvis, turned about the up axis only.
     names = [baked.skeleton.index(n) for n in expected.skeleton.names if n != "root"]
     body = [expected.skeleton.index(n) for n in expected.skeleton.names if n != "root"]
     np.testing.assert_allclose(baked.world()[1][:, names], expected.world()[1][:, body], atol=1e-4)
-    root = baked.world()[1][:, baked.skeleton.index("root")]
-    np.testing.assert_allclose(root, expected.world()[1][:, expected.skeleton.index("pelvis")]
-                               - expected.skeleton.offsets[expected.skeleton.index("pelvis")], atol=1e-4)
+    w, p = baked.world()
+    root = baked.skeleton.index("root")
+    np.testing.assert_allclose(p[:, root, 2], 0.0, atol=1e-4)
+    np.testing.assert_allclose(p[:, root, :2], expected.world()[1][:, expected.skeleton.index("pelvis"), :2],
+                               atol=1e-4)
+    np.testing.assert_allclose(w[:, root, 1:3], 0.0, atol=1e-5)  # the root's rest has identity rotation
+    assert np.ptp(2 * np.arctan2(w[:, root, 3], w[:, root, 0])) > 1e-3  # and it turns
 
 
 def test_retarget_onto_rigify_human_metarig(armature):

@@ -8,7 +8,8 @@ import pytest
 
 from addon.core.library import load_clip
 from courtside.cli import main
-from courtside.commands.retarget import read_take
+from addon.core.retarget import retarget
+from courtside.commands.retarget import read_take, read_target
 from courtside.commands.synthesize import write_motion_bvh
 
 from retarget_rigs import TARGETS, unreal_rig
@@ -52,6 +53,17 @@ def test_bvh_take_onto_bvh_rig_reads_back(takes, tmp_path, name, capsys):
     assert np.isfinite(clip.ball).all()
     hips = clip.skeleton.index(clip.roles["hips"])
     assert np.ptp(clip.world()[1][:, hips, :2], axis=0).max() > 0.2  # the hips travel (root motion kept)
+    # The file holds the retarget's pose (6 decimals); on the Unreal rig the root is on the floor under the
+    # pelvis, the pelvis's own position channels hold the rest of its motion.
+    expected = retarget(read_take(takes[0]), read_target(rig)).take
+    body = [n for n in expected.skeleton.names if n != "root"]
+    np.testing.assert_allclose(clip.world()[1][:, [clip.skeleton.index(n) for n in body]],
+                               expected.world()[1][:, [expected.skeleton.index(n) for n in body]], atol=1e-4)
+    if name == "unreal":
+        root = clip.skeleton.index("root")
+        np.testing.assert_allclose(clip.translations[:, root, 2], 0.0, atol=1e-6)
+        np.testing.assert_allclose(clip.translations[:, root, :2], clip.world()[1][:, hips, :2], atol=1e-6)
+        assert np.ptp(clip.translations[:, hips, 2]) > 0.01  # the pelvis moves up and down under its root
 
 
 def test_usd_take_to_usd_out(takes, tmp_path):

@@ -44,6 +44,7 @@ CONTACT_ON = 0.5  # a contact value above this is a planted foot / a hand on the
 MAX_LEG_RATIO = 3.0  # legs 3 times longer or shorter: different units, not a different body
 IK_TOLERANCE_M = 1e-6  # an IK goal this close to the chain's end is left alone
 BALL_BLEND_S = 0.2  # a held ball the hand cannot reach moves onto the palm, faded in / out over this
+ROOT_YAW_SMOOTHING_S = 0.25  # root motion: the facing through a Gaussian of this sigma (seconds)
 LEG_PARTS = ("upper_leg", "lower_leg", "foot")
 ARM_PARTS = ("upper_arm", "forearm", "hand")
 
@@ -421,23 +422,76 @@ def control_take(take: Take, controls: Skeleton, follows, rig: RigifyControls) -
                 labels=take.labels).validate()
 
 
-def with_root_motion(take: Take) -> Take:
-    """The take with the motion of hips that hang under a still root bone (Unreal's `root`, which the
-    map leaves out) handed to that root, the world pose unchanged: the engines' root motion, and
-    what a BVH can hold (it moves only roots). Raises a CourtsideError when a joint deeper down moves."""
-    parents = take.skeleton.parents
-    moved = np.abs(take.translations - take.skeleton.offsets).max(axis=(0, 2)) > 1e-9
-    moved = [int(j) for j in np.flatnonzero(moved) if parents[j] >= 0]
-    if not moved:
+def facing_yaw(take: Take, bone_map: BoneMap | None = None) -> np.ndarray:
+    """(F,) the body's facing in every frame, radians about the up axis from its facing at rest, unwrapped:
+    the turn of the line across the upper legs and the line across the shoulders (the upper arms), each
+    projected on the floor, averaged (Unity's body orientation: the lower and upper body's). A skeleton
+    without those chains turns with its hips joint."""
+    skeleton = take.skeleton
+    bone_map = bone_map or auto_map(skeleton)
+    w, pos = take.world()
+    rest = skeleton.rest_positions()
+
+    def across(points, part):
+        left, right = (bone_map.chains.get(f"{side}_{part}") for side in SIDES)
+        if not left or not right:
+            return None
+        d = points[..., skeleton.index(left[0]), :2] - points[..., skeleton.index(right[0]), :2]
+        return d / np.maximum(np.linalg.norm(d, axis=-1, keepdims=True), 1e-12)
+
+    lines = [(across(pos, part), across(rest, part)) for part in ("upper_leg", "upper_arm")]
+    lines = [(now, then) for now, then in lines if now is not None]
+    if lines:
+        now, then = sum(n for n, _ in lines), sum(t for _, t in lines)
+    else:  # no legs or arms named: the hips joint's own turn of an axis across the floor
+        hips = skeleton.index(bone_map.chains["hips"][0])
+        then = np.array([1.0, 0.0])
+        now = quat.rotate(w[:, hips], np.broadcast_to([1.0, 0.0, 0.0], (take.frames, 3)))[:, :2]
+    return np.unwrap(np.arctan2(now[:, 1], now[:, 0]) - np.arctan2(then[1], then[0]))
+
+
+def _smooth(x: np.ndarray, sigma: float) -> np.ndarray:
+    """`x` (F,) through a Gaussian of `sigma` frames, zero phase; the ends extended by odd reflection, so a
+    steady turn (a straight line) passes exactly, to its first and last frame."""
+    if sigma <= 0 or len(x) < 2:
+        return x.copy()
+    half = int(min(np.ceil(3.0 * sigma), len(x) - 1))
+    kernel = np.exp(-0.5 * (np.arange(-half, half + 1) / sigma) ** 2)
+    padded = np.concatenate([2 * x[0] - x[half:0:-1], x, 2 * x[-1] - x[-2:-half - 2:-1]])
+    return np.convolve(padded, kernel / kernel.sum(), mode="valid")
+
+
+def with_root_motion(take: Take, bone_map: BoneMap | None = None, *, floor: float = 0.0,
+                     yaw_smoothing_s: float = ROOT_YAW_SMOOTHING_S) -> Take:
+    """The take with its motion handed to a root bone above the hips that the map leaves out (Unreal's
+    `root`), the way game engines read root motion: the root is the ground projection of the body, under
+    the hips on the floor (x, y of the hips joint, z = `floor`), turned only about the up axis, with the
+    body's facing (`facing_yaw`, through a Gaussian of `yaw_smoothing_s` seconds so the root does not
+    sway with every stride; 0: the raw facing). The root's children take the rest of their motion relative
+    to it (the hips keep their height and their pitch, roll and the yaw the smoothing leaves), so the world
+    pose of every joint but the root is exactly the input's. A take whose hips are a root comes back as is.
+    `bone_map`: the skeleton's (the retarget's target map), detected from the names unless given."""
+    skeleton = take.skeleton
+    bone_map = bone_map or auto_map(skeleton)
+    if not bone_map.chains.get("hips"):
+        raise CourtsideError(f"take '{take.name}': no hips in the bone map, so no root motion")
+    parents = skeleton.parents
+    hips = root = skeleton.index(bone_map.chains["hips"][0])
+    while parents[root] >= 0:
+        root = int(parents[root])
+    if root == hips:
         return take
-    hips = moved[0]
-    root = int(parents[hips])
-    if len(moved) > 1 or parents[root] >= 0:
-        raise CourtsideError(f"take '{take.name}': joints below the root's child move; only roots can carry motion")
-    translations = take.translations.copy()
-    translations[:, root] += quat.rotate(take.rotations[:, root], take.translations[:, hips] - take.skeleton.offsets[hips])
-    translations[:, hips] = take.skeleton.offsets[hips]
-    return replace(take, translations=translations)
+    w, pos = take.world()
+    yaw = _smooth(facing_yaw(take, bone_map), yaw_smoothing_s * take.fps)
+    turn = quat.from_axis_angle(np.array([0.0, 0.0, 1.0]), yaw)  # (F, 4): a pure yaw
+    ground = np.column_stack([pos[:, hips, :2], np.full(take.frames, float(floor))])
+    rotations, translations = take.rotations.copy(), take.translations.copy()
+    rotations[:, root], translations[:, root] = turn, ground
+    back = quat.conjugate(turn)
+    for child in skeleton.children(root):
+        rotations[:, child] = quat.make_continuous(quat.multiply(back, w[:, child]))
+        translations[:, child] = quat.rotate(back, pos[:, child] - ground)
+    return replace(take, rotations=rotations, translations=translations)
 
 
 def _ball_correction(miss: np.ndarray, fps: float) -> np.ndarray:
@@ -472,4 +526,4 @@ def _reach(w, pos, chain, goal, on, bend_axis) -> bool:
     return True
 
 
-__all__ = ["PoseTransfer", "Retargeted", "control_take", "retarget", "with_root_motion", "CONTACT_ON", "MAX_LEG_RATIO"]
+__all__ = ["PoseTransfer", "Retargeted", "control_take", "facing_yaw", "retarget", "with_root_motion", "CONTACT_ON", "MAX_LEG_RATIO"]

@@ -4,7 +4,9 @@ The take is read in core (a BVH: its ball joint is the ball, contacts measured f
 Courtside USD export: the SkelAnimation, its `courtside:` contact curves and the ball), the target
 rig's rest skeleton from a BVH in core or from an armature in a .blend / .fbx through the bpy
 module. `core.retarget` moves the take onto it; the result is written as BVH (the ball as the
-position-only `Ball` root, like `courtside synthesize`) or UsdSkel. A rig that is not a humanoid,
+position-only `Ball` root, like `courtside synthesize`) or UsdSkel. A rig whose hips hang under a root
+bone (Unreal's `root`) gets root motion (`core.retarget.with_root_motion`: the root on the floor under the
+hips, turned with the body's facing; in the BVH the hips then carry position channels too). A rig that is not a humanoid,
 a bone map that leaves required chains empty, or a rig in other units is an error naming what is
 missing, and nothing is written.
 """
@@ -16,7 +18,8 @@ from pathlib import Path
 
 import numpy as np
 
-from addon.core.bvh import read_bvh
+from addon.core.atomic import write_atomic
+from addon.core.bvh import format_bvh, read_bvh
 from addon.core.clip import clip_from_bvh
 from addon.core.contacts import CONTACT_BONES, ContactSettings, ball_contacts, body_points, foot_contacts
 from addon.core.errors import CourtsideError
@@ -26,7 +29,7 @@ from addon.core.retarget_map import read_bone_map
 from addon.core.skeleton import Skeleton
 from addon.core.take import Take
 
-from .synthesize import write_motion_bvh
+from .synthesize import BALL_JOINT, _z_up_to_y_up, euler_zyx_degrees
 
 NAME = "retarget"
 HELP = "Move a take (BVH or Courtside USD) onto another humanoid rig (BVH, .blend or .fbx armature)"
@@ -76,10 +79,9 @@ def _run(args) -> int:
         if out.suffix.lower() == ".blend":
             return _bake_into_blend(args, take, target_path, bone_map, out)
         result = retarget(take, target, bone_map, foot_ik=not args.no_ik, hand_ik=not args.no_ik)
-        moved = with_root_motion(result.take)  # a BVH moves only its roots
+        moved = with_root_motion(result.take, result.target_map)
         if out.suffix.lower() == ".bvh":
-            root = int(np.flatnonzero(target.parents < 0)[0])
-            write_motion_bvh(out, target, moved.rotations, moved.translations[:, root], moved.ball, moved.fps)
+            write_take_bvh(out, moved)
         else:
             from addon.exporters.usd_skel import write_usd
 
@@ -112,6 +114,35 @@ def _bake_into_blend(args, take: Take, target_path: Path, bone_map, out: Path) -
         print(f"{out}: '{take.name}' baked onto '{armature.name}' as '{baked.action.name}' (frames "
               f"{baked.frame_start}-{baked.frame_end:g}), leg ratio {result.leg_ratio:.3f}")
     return 0
+
+
+def write_take_bvh(path: Path, take: Take) -> None:
+    """A take as BVH (Y up, metres; `courtside synthesize`'s layout, the ball as the position-only root
+    `Ball`): position channels on the roots and on every joint whose translation moves (the hips under a
+    root that carries root motion), rotation channels on all."""
+    skeleton = take.skeleton
+    names, parents = list(skeleton.names), [int(p) for p in skeleton.parents]
+    moving = np.abs(take.translations - skeleton.offsets).max(axis=(0, 2)) > 1e-9
+    rot = euler_zyx_degrees(_z_up_to_y_up(take.rotations, quaternion=True))
+    channels, columns = [], []
+    for j, p in enumerate(parents):
+        if p < 0 or moving[j]:
+            channels.append(["Xposition", "Yposition", "Zposition", "Zrotation", "Yrotation", "Xrotation"])
+            columns += [_z_up_to_y_up(take.translations[:, j]), rot[:, j]]
+        else:
+            channels.append(["Zrotation", "Yrotation", "Xrotation"])
+            columns.append(rot[:, j])
+    offsets, tails = _z_up_to_y_up(skeleton.offsets), _z_up_to_y_up(skeleton.tails)
+    if take.ball is not None:
+        if BALL_JOINT in names:
+            raise CourtsideError(f"the skeleton already has a joint named '{BALL_JOINT}'")
+        names.append(BALL_JOINT)
+        parents.append(-1)
+        offsets, tails = np.vstack([offsets, np.zeros(3)]), np.vstack([tails, [0.0, 0.24, 0.0]])
+        channels.append(["Xposition", "Yposition", "Zposition"])
+        columns.append(_z_up_to_y_up(take.ball))
+    text = format_bvh(names, parents, offsets, channels, np.concatenate(columns, axis=1), 1.0 / take.fps, tails)
+    write_atomic(path, lambda f: f.write(text.encode("utf-8")))
 
 
 # -- reading ------------------------------------------------------------------------------------------

@@ -144,13 +144,14 @@ def retarget_onto_rigify(scene, take: Take, target, bone_map: BoneMap | None = N
 def retarget_onto(scene, take: Take, target, bone_map: BoneMap | None = None, *, ik: bool = True,
                   name: str | None = None, **bake_options) -> tuple[Retargeted, BakeResult]:
     """Retarget `take` onto the armature `target` and bake it there (bake_take's options); hips under a
-    still root bone hand their motion to it (root motion, `core.retarget.with_root_motion`). A generated
-    Rigify rig is baked onto its FK controls (`retarget_onto_rigify`)."""
+    root bone the map leaves out hand the ground projection of their motion to it (root motion,
+    `core.retarget.with_root_motion`: the root on the floor under the hips, turned with the body's
+    facing). A generated Rigify rig is baked onto its FK controls (`retarget_onto_rigify`)."""
     if is_rigify_rig(target):
         return retarget_onto_rigify(scene, take, target, bone_map, ik=ik, name=name, **bake_options)
     result = retarget(take, target_skeleton(target), bone_map, foot_ik=ik, hand_ik=ik)
-    baked = bake_take(scene, target, with_root_motion(result.take), name=name or f"{take.name}_retarget",
-                      **bake_options)
+    baked = bake_take(scene, target, with_root_motion(result.take, result.target_map),
+                      name=name or f"{take.name}_retarget", **bake_options)
     return result, baked
 
 
