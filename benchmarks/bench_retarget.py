@@ -391,7 +391,6 @@ def contact_sheets(take, folder: Path, cells: int = 4, only=None) -> list[Path]:
 
     from addon.blender.data.convert import new_armature
     from addon.blender.jobs.bake import bake_take
-    from addon.blender.jobs import preview
     from addon.blender.jobs.preview import render_contact_sheet
     from addon.blender.jobs.retarget import retarget_onto
 
@@ -420,13 +419,7 @@ def contact_sheets(take, folder: Path, cells: int = 4, only=None) -> list[Path]:
             source.hide_render = True
             retarget_onto(scene, take, shown, frame_start=1)
         path = folder / f"retarget_{name}.png"
-        follow = preview._hips  # the camera follows the first parentless bone: Rigify's root stays, its torso moves
-        if name == "rigify_generated":
-            preview._hips = lambda arm: np.array(arm.matrix_world @ arm.pose.bones["torso"].head)
-        try:
-            render_contact_sheet(scene, shown, path, frames, fps=take.fps, labels=take.labels, cell=(240, 300))
-        finally:
-            preview._hips = follow
+        render_contact_sheet(scene, shown, path, frames, fps=take.fps, labels=take.labels, cell=(240, 300))
         written.append(path)
     return written
 

@@ -62,6 +62,27 @@ def test_retarget_take_bakes_what_core_computes(armature):
     assert np.ptp(2 * np.arctan2(w[:, root, 3], w[:, root, 0])) > 1e-3  # and it turns
 
 
+def test_preview_camera_follows_the_hips_not_a_still_root(armature, tmp_path):
+    """A rig whose root stays where it is (the retarget baked without root motion): the contact sheet's
+    camera follows its pelvis, the bone with the hips role."""
+    from addon.blender.jobs.bake import bake_take
+    from addon.blender.jobs.preview import CAMERA_NAME, _view_direction, follow_bone, render_contact_sheet
+
+    scene = bpy.context.scene
+    target = _armature_from(unreal_rig(), "Mannequin")
+    take = retarget(take_data.take_from_armature(scene, armature), target_skeleton(target)).take
+    bake_take(scene, target, take, frame_start=1)  # the root bone at rest, the pelvis travelling
+    assert follow_bone(target) == "pelvis"
+    assert follow_bone(armature) == next(b.name for b in armature.data.bones if b.parent is None)  # CMU's hips
+    frame = take.frames - 1
+    render_contact_sheet(scene, target, tmp_path / "sheet.png", [frame], fps=take.fps, cell=(32, 40))
+    pos = take.world()[1][frame]
+    pelvis, root = pos[take.skeleton.index("pelvis")], pos[take.skeleton.index("root")]
+    assert np.linalg.norm(pelvis[:2] - root[:2]) > 0.2  # the root stayed behind
+    np.testing.assert_allclose(bpy.data.objects[CAMERA_NAME].location,
+                               np.array([pelvis[0], pelvis[1], 0.8]) - 10.0 * _view_direction(), atol=1e-3)
+
+
 def test_retarget_onto_rigify_human_metarig(armature):
     """Rigify's own human metarig (from the add-on the bpy wheel ships): spine.NNN torso, .L/.R limbs,
     rolled bones, face and finger bones left out of the map."""

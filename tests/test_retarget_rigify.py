@@ -101,6 +101,9 @@ def test_rigify_rig_from_the_wheel_has_the_fk_switches(rigify_blend):
         # ORG bones follow the FK control at IK_FK 1 (the IK copy's influence is 1 - IK_FK).
         assert [c.subtarget for c in pose[f"ORG-thigh.{s}"].constraints] == [f"thigh_fk.{s}", f"thigh_ik.{s}"]
     assert {"neck_follow", "head_follow"} <= set(pose["torso"].keys())
+    from addon.blender.jobs.preview import follow_bone
+
+    assert follow_bone(rig) == "torso"  # the preview camera follows the torso, not the root that stays
 
 
 def test_take_on_the_fk_controls_moves_the_deform_bones_as_the_source(rigify_blend, showcase):

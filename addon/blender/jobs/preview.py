@@ -3,8 +3,9 @@
 Armatures do not render, so the character gets a body: the mannequin generated for its skeleton
 (`core.mannequin`: capsule limbs, rounded-box pelvis, torso, hands and feet, a head sphere, smooth
 weights; `data.mesh.mannequin_object`), deformed by an Armature modifier (so it follows any Action
-or NLA strip). Each cell is rendered with an orthographic camera that follows the character's hips,
-from the side, with the time and the strongest action label stamped into the cell.
+or NLA strip). Each cell is rendered with an orthographic camera that follows the character's body (the
+bone with the hips role: the pelvis under a root-motion rig's root, a generated Rigify rig's torso; else
+the root bone), from the side, with the time and the strongest action label stamped into the cell.
 """
 from __future__ import annotations
 
@@ -18,6 +19,8 @@ import numpy as np
 from ...core.atomic import write_atomic_path
 from ...core.errors import CourtsideError
 from ...core.labels import LABELS
+from ...core.retarget_map import auto_map
+from ..data.armature import armature_skeleton, bone_order
 from ..data.mesh import mannequin_object
 
 CAMERA_NAME = "Courtside Preview Camera"
@@ -79,9 +82,23 @@ def _setup_render(scene, width: int, height: int) -> None:
     render.stamp_font_size = max(12, height // 22)
 
 
-def _hips(armature) -> np.ndarray:
-    root = next(b for b in armature.pose.bones if b.parent is None)
-    return np.array(armature.matrix_world @ root.head)
+def follow_bone(armature) -> str:
+    """The bone the preview camera follows: the one with the hips role (`core.retarget_map.auto_map` on the
+    names: a root-motion rig's pelvis, not its root on the floor; a generated Rigify rig's torso, not its
+    root, which stays), else the first parentless bone."""
+    bones = armature.data.bones
+    try:
+        hips = auto_map(armature_skeleton(armature, [bones[i].name for i in bone_order(bones)])).chains.get("hips")
+    except CourtsideError:  # a control rig with controls missing: no role to read
+        hips = None
+    if hips and hips[0] in armature.pose.bones:
+        return hips[0]
+    return next(b.name for b in armature.pose.bones if b.parent is None)
+
+
+def _followed(armature, bone: str) -> np.ndarray:
+    """Where the followed bone's head is in the world, as the current frame poses it."""
+    return np.array(armature.matrix_world @ armature.pose.bones[bone].head)
 
 
 def _cell_note(frame_index: int, fps: float, labels: np.ndarray | None) -> str:
@@ -113,6 +130,7 @@ def render_contact_sheet(scene, armature, path, frames, *, fps: float, first_fra
     camera = _camera(scene)
     scene.camera = camera
     view = _view_direction()
+    followed = follow_bone(armature)
     width, height = cell
     _setup_render(scene, width, height)
     rows = -(-len(frames) // columns)
@@ -122,7 +140,7 @@ def render_contact_sheet(scene, armature, path, frames, *, fps: float, first_fra
         with tempfile.TemporaryDirectory(prefix="courtside_sheet_") as tmp:
             for k, frame_index in enumerate(frames):
                 scene.frame_set(first_frame + frame_index)
-                target = _hips(armature)
+                target = _followed(armature, followed)
                 target[2] = 0.8
                 camera.location = tuple(target - 10.0 * view)
                 scene.render.stamp_note_text = _cell_note(frame_index, fps, labels)
@@ -167,4 +185,4 @@ def _save_png(pixels: np.ndarray, path: Path) -> None:
         bpy.data.images.remove(image)
 
 
-__all__ = ["render_contact_sheet"]
+__all__ = ["follow_bone", "render_contact_sheet"]
