@@ -12,7 +12,10 @@ them), measured per rig:
 - held ball: the ball's distance from where it sat on the source's palm, on the target's palm (median,
   max, cm; two-handed holds included), and how far the arm IK fell short of that (max, frames > 1 cm);
 - hips height (at the top of the legs) over the floor / source's, against the leg length ratio;
-- the time to retarget the take.
+- the time to retarget the take;
+- root motion on the Unreal-named rig (core.retarget.with_root_motion, for several yaw smoothings): the
+  body's world pose against the retarget's, the root's height and non-yaw rotation, its yaw against the
+  body's facing, the yaw's wobble (RMS angular acceleration, turn reversals).
 
 With --blender instead: 1,800 frames onto a 60-bone rig with odd bone rolls, Courtside's route (read,
 retarget, bake) against Copy Rotation constraints + nla.bake, times and directions read back.
@@ -39,7 +42,7 @@ from addon.core import quat  # noqa: E402
 from addon.core.bundle import load_bundle  # noqa: E402
 from addon.core.control_curves import load_control_preset  # noqa: E402
 from addon.core.presets import shipped_folder  # noqa: E402
-from addon.core.retarget import retarget  # noqa: E402
+from addon.core.retarget import ROOT_YAW_SMOOTHING_S, facing_yaw, retarget, with_root_motion  # noqa: E402
 from addon.core.runtime.metrics import foot_skating  # noqa: E402
 from addon.core.runtime.rig import skeleton_for_bundle  # noqa: E402
 from addon.core.synthesis import synthesize  # noqa: E402
@@ -106,6 +109,36 @@ def measure(take, name, target) -> dict:
             "reach_cm": [float(np.median(reach)), float(reach.max())],
             "reach_short_frames": int((reach > 1.0).sum()),
             "ms": seconds * 1e3}
+
+
+def root_motion(take, smoothings=(0.0, 0.1, ROOT_YAW_SMOOTHING_S, 0.4)) -> list[dict]:
+    """Root motion on the Unreal-named rig, one row per yaw smoothing (seconds; the default marked)."""
+    out = retarget(take, TARGETS["unreal"]())
+    skeleton, fps = out.take.skeleton, take.fps
+    root = skeleton.index("root")
+    body = [j for j in range(len(skeleton)) if j != root]
+    w_in, p_in = out.take.world()
+    facing = facing_yaw(out.take, out.target_map)
+    rows = []
+    for sigma in smoothings:
+        start = time.perf_counter()
+        moved = with_root_motion(out.take, out.target_map, yaw_smoothing_s=sigma)
+        seconds = time.perf_counter() - start
+        w, p = moved.world()
+        q = moved.rotations[:, root]
+        yaw = np.unwrap(2.0 * np.arctan2(q[:, 3], q[:, 0]))
+        off = np.degrees(np.abs(yaw - facing))
+        turning = np.diff(yaw)
+        rows.append({"smoothing_s": sigma, "default": sigma == ROOT_YAW_SMOOTHING_S,
+                     "body_world_m": float(np.abs(p[:, body] - p_in[:, body]).max()),
+                     "body_rotation": float(np.abs(quat.to_matrix(w[:, body]) - quat.to_matrix(w_in[:, body])).max()),
+                     "root_height_m": float(np.abs(moved.translations[:, root, 2]).max()),
+                     "root_non_yaw": float(np.abs(q[:, 1:3]).max()),
+                     "yaw_off_facing_deg": [float(np.median(off)), float(off.max())],
+                     "yaw_accel_rms_deg_s2": float(np.degrees(np.sqrt(np.mean((np.diff(yaw, 2) * fps ** 2) ** 2)))),
+                     "turn_reversals_per_10s": float(np.sum(np.diff(np.sign(turning)) != 0) / (len(yaw) / fps) * 10),
+                     "ms": seconds * 1e3})
+    return rows
 
 
 def rigify_metarig():
@@ -467,13 +500,21 @@ def main(argv=None) -> int:
               f"| {r['pin_cm'][0]:.2f} / {r['pin_cm'][1]:.2f} ({r['pinned_frames']}) "
               f"| {r['palm_cm'][0]:.2f} / {r['palm_cm'][1]:.2f} ({r['held_frames']}) "
               f"| {r['reach_cm'][1]:.1f}; {r['reach_short_frames']} | {r['ms']:.0f} |")
+    motion = root_motion(take)
+    print("\nroot motion, unreal rig: | yaw smoothing s | body world m (max) | root height m / non-yaw | "
+          "yaw off facing deg (median / max) | yaw accel rms deg/s2 | turn reversals per 10 s | ms |")
+    for r in motion:
+        print(f"| {r['smoothing_s']:g}{' (default)' if r['default'] else ''} | {r['body_world_m']:.1e} "
+              f"| {r['root_height_m']:.0e} / {r['root_non_yaw']:.0e} "
+              f"| {r['yaw_off_facing_deg'][0]:.1f} / {r['yaw_off_facing_deg'][1]:.1f} | {r['yaw_accel_rms_deg_s2']:.0f} "
+              f"| {r['turn_reversals_per_10s']:.1f} | {r['ms']:.0f} |")
     for r in rows:
         if "dir_deg_def_vs_org" in r:
             print(f"\n{r['rig']}: DEF limb directions against the retarget on its ORG bones (the control solve): "
                   f"median {r['dir_deg_def_vs_org'][0]:.1e}, max {r['dir_deg_def_vs_org'][1]:.1e} deg; "
                   f"{r['keyed_bones']} bones keyed; ms: retarget onto the ORG bones + keys on the controls + bake")
     if args.json:
-        args.json.write_text(json.dumps(rows, indent=2) + "\n")
+        args.json.write_text(json.dumps({"rigs": rows, "root_motion": motion}, indent=2) + "\n")
     return 0
 
 

@@ -170,11 +170,14 @@ def _yaw(q):
 def test_root_motion_is_the_ground_projection_and_keeps_the_world(showcase):
     from addon.core.retarget import facing_yaw, with_root_motion
 
-    result = retarget(showcase, unreal_rig())
+    rig = unreal_rig()  # with a bone beside the pelvis under the root, as Unreal's ik_foot_root
+    rig = Skeleton(list(rig.names) + ["ik_foot_root"], list(rig.parents) + [rig.index("root")],
+                   np.vstack([rig.offsets, np.zeros(3)]), np.vstack([rig.tails, [[0.0, 0.1, 0.0]]]))
+    result = retarget(showcase, rig)
     out = result.take
     moved = with_root_motion(out, result.target_map)
-    root, pelvis = out.skeleton.index("root"), out.skeleton.index("pelvis")
-    body = [j for j in range(len(out.skeleton)) if j != root]  # the root bone itself now travels
+    root, pelvis, beside = (out.skeleton.index(n) for n in ("root", "pelvis", "ik_foot_root"))
+    body = [j for j in range(len(out.skeleton)) if j not in (root, beside)]  # the root bone itself now travels
     w_in, p_in = out.world()
     w_out, p_out = moved.world()
     np.testing.assert_allclose(p_out[:, body], p_in[:, body], atol=1e-9)
@@ -193,6 +196,10 @@ def test_root_motion_is_the_ground_projection_and_keeps_the_world(showcase):
     assert wobble[0] < 0.5 * wobble[1]
     raw = with_root_motion(out, result.target_map, yaw_smoothing_s=0.0)
     np.testing.assert_allclose(_yaw(raw.rotations[:, root]), facing, atol=1e-12)
+    # The bone beside the pelvis keeps its place under the root and travels with it.
+    np.testing.assert_array_equal(moved.translations[:, beside], out.translations[:, beside])
+    np.testing.assert_array_equal(moved.rotations[:, beside], out.rotations[:, beside])
+    np.testing.assert_allclose(p_out[:, beside], p_out[:, root], atol=1e-12)
     # Another floor: the root stands on it.
     np.testing.assert_array_equal(with_root_motion(out, result.target_map, floor=0.05).translations[:, root, 2], 0.05)
     assert with_root_motion(showcase) is showcase  # the hips are the root already

@@ -467,20 +467,23 @@ def with_root_motion(take: Take, bone_map: BoneMap | None = None, *, floor: floa
     `root`), the way game engines read root motion: the root is the ground projection of the body, under
     the hips on the floor (x, y of the hips joint, z = `floor`), turned only about the up axis, with the
     body's facing (`facing_yaw`, through a Gaussian of `yaw_smoothing_s` seconds so the root does not
-    sway with every stride; 0: the raw facing). The root's children take the rest of their motion relative
-    to it (the hips keep their height and their pitch, roll and the yaw the smoothing leaves), so the world
-    pose of every joint but the root is exactly the input's. A take whose hips are a root comes back as is.
-    `bone_map`: the skeleton's (the retarget's target map), detected from the names unless given."""
+    sway with every stride; 0: the raw facing). The root's child that carries the hips takes the rest of
+    their motion relative to it (the hips keep their height, their pitch and roll, and the yaw the smoothing
+    leaves), so the world pose of the body, everything from that child down, is exactly the input's. The
+    root's other children (Unreal's `ik_foot_root`, a prop bone), which the retarget left at rest under a
+    still root, keep their pose relative to it and travel with it. A take whose hips are a root comes back
+    as is. `bone_map`: the skeleton's (the retarget's target map), detected from the names unless given."""
     skeleton = take.skeleton
     bone_map = bone_map or auto_map(skeleton)
     if not bone_map.chains.get("hips"):
         raise CourtsideError(f"take '{take.name}': no hips in the bone map, so no root motion")
     parents = skeleton.parents
-    hips = root = skeleton.index(bone_map.chains["hips"][0])
-    while parents[root] >= 0:
-        root = int(parents[root])
-    if root == hips:
+    hips = body = skeleton.index(bone_map.chains["hips"][0])
+    if parents[hips] < 0:
         return take
+    while parents[parents[body]] >= 0:  # up to the root's child that carries the hips
+        body = int(parents[body])
+    root = int(parents[body])
     w, pos = take.world()
     yaw = _smooth(facing_yaw(take, bone_map), yaw_smoothing_s * take.fps)
     turn = quat.from_axis_angle(np.array([0.0, 0.0, 1.0]), yaw)  # (F, 4): a pure yaw
@@ -488,9 +491,8 @@ def with_root_motion(take: Take, bone_map: BoneMap | None = None, *, floor: floa
     rotations, translations = take.rotations.copy(), take.translations.copy()
     rotations[:, root], translations[:, root] = turn, ground
     back = quat.conjugate(turn)
-    for child in skeleton.children(root):
-        rotations[:, child] = quat.make_continuous(quat.multiply(back, w[:, child]))
-        translations[:, child] = quat.rotate(back, pos[:, child] - ground)
+    rotations[:, body] = quat.make_continuous(quat.multiply(back, w[:, body]))
+    translations[:, body] = quat.rotate(back, pos[:, body] - ground)
     return replace(take, rotations=rotations, translations=translations)
 
 
