@@ -506,7 +506,8 @@ def main(argv=None) -> int:
     for r in motion:
         print(f"| {r['smoothing_s']:g}{' (default)' if r['default'] else ''} | {r['body_world_m']:.1e} "
               f"| {r['root_height_m']:.0e} / {r['root_non_yaw']:.0e} "
-              f"| {r['yaw_off_facing_deg'][0]:.1f} / {r['yaw_off_facing_deg'][1]:.1f} | {r['yaw_accel_rms_deg_s2']:.0f} "
+              f"| {r['yaw_off_facing_deg'][0]:.1f} / {r['yaw_off_facing_deg'][1]:.1f} "
+              f"| {r['yaw_accel_rms_deg_s2']:.0f} "
               f"| {r['turn_reversals_per_10s']:.1f} | {r['ms']:.0f} |")
     for r in rows:
         if "dir_deg_def_vs_org" in r:

@@ -528,4 +528,5 @@ def _reach(w, pos, chain, goal, on, bend_axis) -> bool:
     return True
 
 
-__all__ = ["PoseTransfer", "Retargeted", "control_take", "facing_yaw", "retarget", "with_root_motion", "CONTACT_ON", "MAX_LEG_RATIO"]
+__all__ = ["PoseTransfer", "Retargeted", "control_take", "facing_yaw", "retarget", "with_root_motion", "CONTACT_ON",
+           "MAX_LEG_RATIO", "ROOT_YAW_SMOOTHING_S"]

@@ -5,10 +5,10 @@ Courtside USD export: the SkelAnimation, its `courtside:` contact curves and the
 rig's rest skeleton from a BVH in core or from an armature in a .blend / .fbx through the bpy
 module. `core.retarget` moves the take onto it; the result is written as BVH (the ball as the
 position-only `Ball` root, like `courtside synthesize`) or UsdSkel. A rig whose hips hang under a root
-bone (Unreal's `root`) gets root motion (`core.retarget.with_root_motion`: the root on the floor under the
-hips, turned with the body's facing; in the BVH the hips then carry position channels too). A rig that is not a humanoid,
-a bone map that leaves required chains empty, or a rig in other units is an error naming what is
-missing, and nothing is written.
+bone (Unreal's `root`) gets root motion (`core.retarget.with_root_motion`: the root on the floor under
+the hips, turned with the body's facing; in the BVH the hips then carry position channels too). A rig
+that is not a humanoid, a bone map that leaves required chains empty, or a rig in other units is an
+error naming what is missing, and nothing is written.
 """
 from __future__ import annotations
 
