@@ -425,22 +425,24 @@ def control_take(take: Take, controls: Skeleton, follows, rig: RigifyControls) -
 def facing_yaw(take: Take, bone_map: BoneMap | None = None) -> np.ndarray:
     """(F,) the body's facing in every frame, radians about the up axis from its facing at rest, unwrapped:
     the turn of the line across the upper legs and the line across the shoulders (the upper arms), each
-    projected on the floor, averaged (Unity's body orientation: the lower and upper body's). A skeleton
-    without those chains turns with its hips joint."""
+    projected on the floor in units of its rest length, summed (Unity's body orientation: the average of
+    the lower and upper body's). A skeleton without those chains turns with its hips joint."""
     skeleton = take.skeleton
     bone_map = bone_map or auto_map(skeleton)
     w, pos = take.world()
     rest = skeleton.rest_positions()
 
-    def across(points, part):
+    def across(part):
+        """The line from the right joint to the left one on the floor, now (F, 2) and at rest (2,), in
+        units of its rest length: a line that stands up (a body lying on its side) counts for little."""
         left, right = (bone_map.chains.get(f"{side}_{part}") for side in SIDES)
         if not left or not right:
             return None
-        d = points[..., skeleton.index(left[0]), :2] - points[..., skeleton.index(right[0]), :2]
-        return d / np.maximum(np.linalg.norm(d, axis=-1, keepdims=True), 1e-12)
+        l, r = skeleton.index(left[0]), skeleton.index(right[0])
+        length = max(float(np.linalg.norm(rest[l] - rest[r])), 1e-9)
+        return (pos[:, l, :2] - pos[:, r, :2]) / length, (rest[l, :2] - rest[r, :2]) / length
 
-    lines = [(across(pos, part), across(rest, part)) for part in ("upper_leg", "upper_arm")]
-    lines = [(now, then) for now, then in lines if now is not None]
+    lines = [line for line in (across("upper_leg"), across("upper_arm")) if line is not None]
     if lines:
         now, then = sum(n for n, _ in lines), sum(t for _, t in lines)
     else:  # no legs or arms named: the hips joint's own turn of an axis across the floor
