@@ -29,11 +29,16 @@ PRESET_HELP = {
 # seconds of a training step from its multiply-adds, calibrated on 2 shared CPU cores (docs/training.md).
 ROWS_PER_MOCAP_SECOND = 120.0
 SEQUENCE_LENGTH = 8
-DATASET_SECONDS_PER_ROW = 1.0e-3  # dataset build (analysis of clips without sidecars, features)
-STEP_OVERHEAD_S = 0.012  # per optimiser step of the 8-frame unroll, whatever the size
-STEP_S_PER_GMAC = 0.030  # forward + backward + AdamW per 1e9 multiply-adds of the forward pass, one thread
+TRAINING_SEQUENCES_PER_ROW = 0.9  # 8-frame windows inside clips, less the validation clips (CMU: 12,324 / 13,670)
+DATASET_SECONDS_PER_ROW = 0.8e-3  # dataset build (analysis of clips without sidecars, features): CMU 10 s
+# One motion step (32 sequences x 8 frames: forward, backward, AdamW) on one thread: a fixed part plus
+# a part per 1e9 multiply-adds of the forward pass. Fitted to the default recipe (8 x 256: 0.085 s a
+# step, 17 min for 30 epochs on one core) and to the baselines' relative times (4 experts 0.72x, 1
+# expert 0.32x of 8, measured side by side on the same loaded machine).
+STEP_OVERHEAD_S = 0.015
+STEP_S_PER_GMAC = 0.085
 CONTROL_STEP_S = 0.004  # one control-model step (batch 40, 221 -> 256 -> 110 -> 256 -> 221 + discriminator)
-THREAD_SPEEDUP = {1: 1.0, 2: 1.6}  # more threads: 1.6 x, measured with 2
+THREAD_SPEEDUP = {1: 1.0, 2: 1.5}  # the multiply-add part with 2 threads (more: as 2)
 
 
 def rows_for(mocap_seconds: float) -> int:
@@ -56,12 +61,12 @@ def estimate_seconds(settings: dict, rows: int, *, threads: int = 1, build_datas
     calibrated on), not a promise; the default sizes are the CMU skeleton's layout."""
     batch = int(settings.get("batch_size", 32))
     epochs, control_epochs = int(settings.get("epochs", 70)), int(settings.get("control_epochs", 10))
-    sequences = max(rows - (SEQUENCE_LENGTH - 1) * 8, 0)  # about: 8-frame windows inside each clip
+    sequences = int(rows * TRAINING_SEQUENCES_PER_ROW)
     steps = sequences // batch
     speedup = THREAD_SPEEDUP.get(threads, THREAD_SPEEDUP[2]) if threads != 1 else 1.0
     gmacs = _macs_per_frame(settings, inputs, gating, outputs) * batch * SEQUENCE_LENGTH / 1e9
     step = STEP_OVERHEAD_S + STEP_S_PER_GMAC * gmacs / speedup
-    control = int(rows * 0.93) // int(settings.get("control_batch_size", 40)) * CONTROL_STEP_S
+    control = int(rows * 0.93) // int(settings.get("control_batch_size", 40)) * CONTROL_STEP_S  # training rows
     total = epochs * steps * step + control_epochs * control
     if build_dataset:
         total += rows * DATASET_SECONDS_PER_ROW
