@@ -223,3 +223,22 @@ def test_root_yaw_turns_with_the_body(showcase):
     np.testing.assert_allclose(b.translations[:, root], quat.rotate(turn, a.translations[:, root]), atol=1e-9)
     body = [j for j in range(len(out.skeleton)) if j != root]
     np.testing.assert_allclose(b.world()[1][:, body], spun.world()[1][:, body], atol=1e-9)
+
+
+def test_root_motion_with_a_bone_between_the_root_and_the_hips(showcase):
+    """root -> offset -> pelvis: the root's child that carries the hips is compensated, the body kept."""
+    from addon.core.retarget import with_root_motion
+
+    rig = unreal_rig()
+    names = [rig.names[0], "offset"] + list(rig.names[1:])
+    parents = [-1, 0] + [1 if p == 0 else int(p) + 1 for p in rig.parents[1:]]
+    offsets = np.vstack([rig.offsets[:1], np.zeros((1, 3)), rig.offsets[1:]])
+    tails = np.vstack([rig.tails[:1], [[0.0, 0.0, 0.05]], rig.tails[1:]])
+    result = retarget(showcase, Skeleton(names, parents, offsets, tails))
+    moved = with_root_motion(result.take, result.target_map)
+    root, pelvis = 0, names.index("pelvis")
+    p_in, p_out = result.take.world()[1], moved.world()[1]
+    np.testing.assert_allclose(p_out[:, 1:], p_in[:, 1:], atol=1e-9)
+    np.testing.assert_array_equal(moved.translations[:, root, 2], 0.0)
+    np.testing.assert_allclose(moved.translations[:, root, :2], p_in[:, pelvis, :2], atol=1e-12)
+    np.testing.assert_array_equal(moved.translations[:, pelvis], result.take.translations[:, pelvis])
