@@ -4,7 +4,11 @@ A style is a seed and an amplitude: at run time the control block of the motion 
 goes through the control autoencoder, and `amplitude * eps` is added to its latent code, where eps
 is drawn once per character from N(0, latent_std) with that seed. The same seed gives the same
 motion, another seed another "personality"; amplitude 0 leaves the control block untouched
-(deterministic, no autoencoder pass at all). With `blending` the character keeps drawing new seeds
+(deterministic, no autoencoder pass at all). What the controller applies is bounded: the latent offset to
+the paper's usable band (`bound_noise`, at most 0.75 of the latent std), and only the change the
+offset makes to the decoded block (decode(z + offset) - decode(z), so the autoencoder's own
+reconstruction error never reaches the network), with the commanded trajectory changed by at most
+`CONTROL_BAND` (`bound_control`). With `blending` the character keeps drawing new seeds
 from its own generator and blends from one noise vector to the next over `blend_s` seconds every
 `period_s` seconds (paper: "blending in and out the noise of randomly chosen seeds").
 
@@ -32,6 +36,14 @@ from .presets import shipped_folder
 
 PRESETS = shipped_folder("styles")
 MAX_AMPLITUDE = 3.0  # the paper: above 1 latent std the motion deviates; 3 is already corrupt
+# The paper's usable noise band (lmp.md section 8): 0.25 to 0.75 of the latent std keeps the variation
+# under control, above 1 the motion deviates. Whatever a preset's amplitude, the latent offset run time
+# applies is bounded by the band's top (`bound_noise`).
+NOISE_BAND = (0.25, 0.75)
+NOISE_TAIL = 2.0  # no latent dimension is moved by more than this many times the band's top (x its std)
+# How much a style may change the commanded part of the control block (the current and future keys'
+# position, direction, velocity and actions, normalised), in units of each column's std (`bound_control`).
+CONTROL_BAND = 0.1
 
 
 @dataclass(frozen=True)
@@ -186,5 +198,25 @@ class StyleNoise:
         return mixed
 
 
+def bound_noise(offset: np.ndarray, latent_std: np.ndarray, band: float = NOISE_BAND[1],
+                tail: float = NOISE_TAIL) -> np.ndarray:
+    """A style's latent offsets (..., latent) (amplitude * eps) bounded to the usable noise band: their
+    RMS in units of the latent std at most `band` (scaled down as a whole, keeping the direction),
+    and no dimension beyond `tail * band` of its std."""
+    std = np.maximum(np.asarray(latent_std, dtype=np.float64), 1e-12)
+    scaled = np.asarray(offset, dtype=np.float64) / std
+    rms = np.sqrt(np.mean(scaled * scaled, axis=-1, keepdims=True))
+    scaled = scaled * np.minimum(1.0, band / np.maximum(rms, 1e-12))
+    return np.clip(scaled, -tail * band, tail * band) * std
+
+
+def bound_control(change: np.ndarray, commanded: np.ndarray, limit: float = CONTROL_BAND) -> np.ndarray:
+    """A style's change (..., columns) of the normalised control block, with the commanded columns
+    (bool mask (columns,)) changed by at most `limit` (their std units): the controls stay in charge."""
+    out = np.array(change, dtype=np.float64)
+    out[..., commanded] = np.clip(out[..., commanded], -limit, limit)
+    return out
+
+
 __all__ = ["Style", "Blending", "STEADY", "StyleNoise", "load_styles", "get_style", "read_style", "save_style",
-           "style_from_json", "PRESETS"]
+           "style_from_json", "PRESETS", "NOISE_BAND", "CONTROL_BAND", "bound_noise", "bound_control"]

@@ -1,11 +1,18 @@
 """Ball stage: the network's ball, shots, drops, catches, bounces and steals, for a character's
 own ball and for one ball shared by all characters, through one path.
 
-A held ball follows its holder's network ball (w * position / w), pulled onto the floor by the
-predicted ball-floor contact; a shot releases it into a ballistic flight (`shot_velocity`); when
-the network lets go it drops with its last velocity; a free ball bounces and rolls, and is caught
-by a character predicting hand contact near it. Never below the floor (z >= radius) and never
-inside a torso (a capsule from the hips to the neck). With a shared ball the others defend: a
+A ball obeys physics unless a hand is on it. A ball under a character's control follows its
+holder's network ball (w * position / w) only as far as a palm predicting hand contact is within
+`hand_reach_m` of its surface (`hand_grip`); otherwise it flies like a free ball: gravity, floor
+bounces with `restitution`, no turn in mid-air. A dribbling push (the hand letting go of a ball
+moving down) is given the downward speed whose bounce brings the ball back up to the hand that
+pushed it (`dribble_release_speed`), aimed where the hand will be and clear of the legs, as a
+player's push does. A shot releases it into a
+ballistic flight (`shot_velocity`); when the network lets go it drops with its last velocity; a
+free ball bounces and rolls, and is caught by a character predicting hand contact near it. Never
+below the floor (z >= radius), never inside a torso (a capsule from the hips to the neck) and
+never inside a leg (capsules along the thighs and shins, `push_out_of_legs`): pushed out, its
+velocity into the body reflected. With a shared ball the others defend: a
 stealing palm within the catch radius takes it, and it goes from that palm to the stealer's
 network ball over `handover_s`.
 """
@@ -23,12 +30,12 @@ from ..ballsolve import GRAVITY
 SHOT_TARGET = (4.6, 3.05)
 SHOT_ANGLE_DEG = 52.0
 from ..contacts import CONTACT_BONES
-from ..features import FRAME_S
-from .encode import BALL_OUTPUT, PAST, unweigh
+from ..features import BALL_CONTROL_RADIUS, FRAME_S
+from .encode import BALL_OUTPUT, CONTROL, NOW, PAST, unweigh
 from .pose import palms as palm_centres
 from .state import NEVER_S, SharedBall
 from .steal import PRESSED
-from .vectors import clip, length, smoothstep, to_world, unit, yaw_vec
+from .vectors import clip, length, smoothstep, to_local, to_world, unit, yaw_vec
 
 HAND_CONTACTS = [CONTACT_BONES.index("left_hand"), CONTACT_BONES.index("right_hand")]
 BALL_FLOOR_CONTACT = CONTACT_BONES.index("ball")
@@ -38,6 +45,17 @@ ROLL_SPEED = 0.5  # m/s: a bounce slower than this stops bouncing; the ball roll
 ROLLING_RESISTANCE = 0.8  # 1/s: the share of a rolling ball's speed lost per second
 FALLBACK_SHOT_SPEED = 7.0  # m/s, when no arc reaches the rim from the release point
 STEAL_TAKES = 0.5  # steal weight from which a stealing palm can take the ball
+TRAJ_POSITION, TRAJ_DIRECTION, TRAJ_PIVOT = CONTROL.position, CONTROL.direction, CONTROL.xy("pivot")
+PIVOT_KNOWN = 0.3  # a predicted dribble pivot (a unit direction, smoothed) at least this long has a direction
+DRIBBLE_MIN_REACH_M = 0.25  # a dribble comes up at least this far out from the root
+# A dribbling push aims the ball this far clear of the shins (beyond touching), moving it out to
+# the dribbling hand's side in steps until it is.
+DRIBBLE_LEG_MARGIN = 0.03
+GRIP_REACHED, GRIP_PULLS = 0.4, 0.2  # the grip at which the palm is on the ball / from which it moves it
+GRIP_LETTING_GO = 0.05  # a grip falling faster than this a frame lets go (the arm IK stops reaching)
+PALM_GAP_M = 0.01  # a held ball's surface this far from the palm centre (the fingers' pads)
+DRIBBLE_CLEAR_STEP_M, DRIBBLE_CLEAR_STEPS = 0.03, 12
+DRIBBLE_CLEAR_FROM = 3  # frames after the push (the ball is where the hand let it go before that)
 
 
 def shot_velocity(start: np.ndarray, facing: np.ndarray, floor: float = 0.0, gravity: float = GRAVITY,
@@ -60,6 +78,7 @@ class _Frame:
         self.palms = palm_centres(rig, st.g_rot, st.g_pos)
         self.contact = st.contacts[:, HAND_CONTACTS] > s.contact_threshold
         self.facing = facing
+        self.legs = leg_capsules(st, rig, s)
 
 
 def step_ball(st, rig, s, ball_out, facing, shoot, shared: SharedBall | None) -> None:
@@ -67,6 +86,7 @@ def step_ball(st, rig, s, ball_out, facing, shoot, shared: SharedBall | None) ->
     st.shoot_time = np.where(shoot > PRESSED, st.shoot_time + FRAME_S, 0.0)
     st.since_release = st.since_release + FRAME_S
     frame = _Frame(st, rig, s, ball_out, facing)
+    st.hand_grip = np.zeros_like(st.hand_grip)  # (set by the hand that holds a ball this frame)
     n = len(st.root_pos)
     if shared is None:  # a ball each
         for i in range(n):
@@ -79,7 +99,9 @@ def step_ball(st, rig, s, ball_out, facing, shoot, shared: SharedBall | None) ->
             a[1:] = a[0]
         st.ball_free[:] = shared.owner is None
     st.ball_pos[:, 2] = np.maximum(st.ball_pos[:, 2], s.floor + s.ball_radius)
+    push_out_of_legs(st, rig, s, shared is not None)
     push_out_of_torso(st, rig, s, shared is not None)
+    st.ball_pos[:, 2] = np.maximum(st.ball_pos[:, 2], s.floor + s.ball_radius)
     st.ball_hist[:, :PAST] = st.ball_hist[:, 1:]
     st.ball_hist[:, PAST] = st.ball_pos
     st.ball_vel_hist[:, :PAST] = st.ball_vel_hist[:, 1:]
@@ -103,7 +125,9 @@ def _one_ball(st, s, frame: _Frame, row: int, holder, catchers: np.ndarray, shar
     if not catching.any():
         return None
     catcher = int(catchers[np.argmin(np.where(catching, near.min(axis=-1), np.inf))])  # the nearest
-    st.ball_pos[row], st.ball_vel[row] = frame.net_pos[catcher], frame.net_vel[catcher]
+    # Caught: the catcher's hand takes the ball from where it is, through its grip (`_carry`), so
+    # the ball never jumps to the network's.
+    st.hand_weight[catcher] = 0.0
     return catcher
 
 
@@ -125,13 +149,145 @@ def _carry(st, s, frame: _Frame, row: int, holder: int, shared: SharedBall | Non
         vel[:] = (new - pos) / FRAME_S
         pos[:] = new
         return True
-    if not net:
+    # Let go: the network has no ball any more, or (with free-ball physics) the ball has got away
+    # out of the character's control radius.
+    away = s.free_ball_physics and length(pos[:2] - st.root_pos[holder, :2]) > BALL_CONTROL_RADIUS
+    if not net or away:
+        st.hand_weight[holder], st.hand_grip[holder] = 0.0, 0.0
         return False
-    pos[:], vel[:] = frame.net_pos[holder], frame.net_vel[holder]
-    # Ball-floor snapping: the predicted ball-floor contact pulls the ball to the floor.
+    # The hand's grip: a palm predicting contact within reach of the ball's surface. It takes hold
+    # over grip_blend_s and lets go at once.
+    before = st.hand_weight[holder]
+    palms, contact = frame.palms[holder], st.contacts[holder, HAND_CONTACTS]
+    # (a hand holds the ball where the network has its own ball in that hand too)
+    grips = np.minimum(hand_grips(s, palms, contact, pos), hand_grips(s, palms, contact, frame.net_pos[holder]))
+    grip = float(grips.max()) if s.free_ball_physics else 1.0
+    w = grip if grip <= before else min(grip, before + FRAME_S / max(s.grip_blend_s, 1e-6))
+    st.hand_weight[holder] = w
+    # The grip first brings the palm onto the ball (the arm's IK, `pose.hands_to_ball`, full from
+    # GRIP_REACHED), then the ball into the network's hand (from GRIP_PULLS on): a hand reaching for
+    # the ball touches it before it moves it.
+    # (letting go, the palm stays with the network's hand: the IK only ever reaches for the ball)
+    reaching = s.free_ball_physics and grip >= before - GRIP_LETTING_GO
+    st.hand_grip[holder] = clip(np.minimum(grips, w) / GRIP_REACHED, 0.0, 1.0) if reaching else 0.0
+    w, held = (_pull(w), _pull(before)) if s.free_ball_physics else (1.0, 1.0)
+    if w > 0.0 and (held == 0.0 or pos[2] >= st.dribble_top[holder]):  # the top of this touch so far
+        st.dribble_top[holder] = pos[2]
+        st.dribble_spot[holder] = to_local(frame.facing[holder:holder + 1], (pos[:2] - st.root_pos[holder, :2])[None])[0]
+    if held > 0.0 and w == 0.0 and vel[2] < 0.0 and s.dribble_return and st.dribble_top[holder] > pos[2]:
+        side = int(np.argmin(length(frame.palms[holder] - pos)))
+        dribble_push(st, s, row, holder, side, frame.legs)
+    start = pos.copy()
+    if not ballistic_held(st, s, row, w):
+        return True
+    # Held: the ball rides on the holding palms, on the side of them the network has its ball, as
+    # far as the grip holds it (without free-ball physics: the network's ball itself).
+    goal = frame.net_pos[holder].copy()
+    if s.free_ball_physics and grips.sum() > 0:
+        side = frame.net_pos[holder] - palms
+        on_palm = palms + side / np.maximum(length(side, True), 1e-9) * (s.ball_radius + PALM_GAP_M)
+        goal = (grips[:, None] * on_palm).sum(axis=0) / grips.sum()
+    # Ball-floor snapping: the predicted ball-floor contact pulls a held ball to the floor.
     snap = smoothstep(st.contacts[holder, BALL_FLOOR_CONTACT] / s.ball_contact_threshold)
-    pos[2] += (s.floor + s.ball_radius - pos[2]) * snap
+    goal[2] += (s.floor + s.ball_radius - goal[2]) * snap
+    pos[:] = pos + (goal - pos) * w
+    vel[:] = (pos - start) / FRAME_S if s.free_ball_physics else frame.net_vel[holder]
     return True
+
+
+def _pull(grip: float) -> float:
+    """How far a grip moves the ball into the hand, 0..1 (nothing below GRIP_PULLS)."""
+    return float(smoothstep((grip - GRIP_PULLS) / (1.0 - GRIP_PULLS)))
+
+
+def ballistic_held(st, s, row: int, w: float) -> bool:
+    """A controlled ball's frame before the hand: in free flight (gravity, bounce) when no hand holds
+    it (w = 0; returns False), else left for the hand to move (True)."""
+    if w > 0.0:
+        if w < 1.0:  # partly held: the flight it would take is where the hand starts from
+            ballistic(st, s, row)
+        return True
+    ballistic(st, s, row)
+    return False
+
+
+def hand_grips(s, palms: np.ndarray, contact: np.ndarray, ball: np.ndarray) -> np.ndarray:
+    """(..., 2) how much each hand holds a ball, 0..1: its palm's (palms (..., 2, 3)) nearness to the
+    ball's surface (1 within `hand_hold_m`, 0 from `hand_reach_m` on) times its predicted hand
+    contact (contact (..., 2), 0..1; full from `contact_threshold` on)."""
+    gap = length(palms - np.asarray(ball)[..., None, :]) - s.ball_radius
+    span = max(s.hand_reach_m - s.hand_hold_m, 1e-6)
+    touching = smoothstep(np.asarray(contact) / max(s.contact_threshold, 1e-6))
+    return smoothstep((s.hand_reach_m - gap) / span) * touching
+
+
+def dribble_push(st, s, row: int, holder: int, side: int, legs=None) -> None:
+    """A dribbling push (the hand lets go of ball `row` moving down): as fast as the bounce back up to
+    just above the height the hand took it at (`dribble_top` + `dribble_rise_m`) needs, and aimed to come up as far out from
+    the body as the hand took it (`dribble_spot`), in the direction the network's dribble pivot has
+    the ball then (else where it was taken), the body moved on along the holder's trajectory."""
+    pos, vel = st.ball_pos[row], st.ball_vel[row]
+    vel[2] = -dribble_release_speed(pos[2], st.dribble_top[holder] + s.dribble_rise_m, s)
+    rest, e = s.floor + s.ball_radius, s.restitution
+    impact = math.sqrt(vel[2] ** 2 + 2.0 * s.gravity * max(pos[2] - rest, 0.0))
+    down = (impact + vel[2]) / s.gravity  # (vel[2] < 0)
+    up = e * impact / s.gravity  # to the top of the bounce
+    ahead = int(min(round((down + up) / FRAME_S), PAST))
+    later = st.traj[holder, NOW + ahead]
+    facing = unit(later[TRAJ_DIRECTION])[None]
+    spot = later[TRAJ_POSITION] + to_world(facing, st.dribble_spot[holder][None])[0]
+    pivot = later[TRAJ_PIVOT]  # where the network has the ball then (a crossover: the other side)
+    if length(pivot) > PIVOT_KNOWN:
+        spot = later[TRAJ_POSITION] + unit(pivot) * max(length(st.dribble_spot[holder]), DRIBBLE_MIN_REACH_M)
+    vel[:2] = (spot - pos[:2]) / max(down + BOUNCE_FRICTION * up, 1e-3)
+    if legs is None:
+        return
+    # Aimed clear of the legs (as they will be, carried along the trajectory) the whole way down and
+    # back up, moving the spot out to the dribbling hand's side until it is.
+    a, b, radii = legs
+    moved = st.traj[holder, NOW:NOW + ahead + 1, TRAJ_POSITION] - st.traj[holder, NOW, TRAJ_POSITION]
+    out = to_world(facing, np.array([[0.0, 1.0 if side == 0 else -1.0]]))[0]
+    for _ in range(DRIBBLE_CLEAR_STEPS):
+        path = _flight(pos, vel, s, ahead)  # (ahead + 1, 3)
+        lift = np.zeros((len(path), 1, 3))
+        lift[:, 0, :2] = moved[:len(path)]
+        clearance = _capsule_gap(path[:, None], a[holder][None] + lift, b[holder][None] + lift) - radii
+        if clearance[DRIBBLE_CLEAR_FROM:].min(initial=np.inf) >= s.ball_radius + DRIBBLE_LEG_MARGIN:
+            break
+        spot = spot + out * DRIBBLE_CLEAR_STEP_M
+        vel[:2] = (spot - pos[:2]) / max(down + BOUNCE_FRICTION * up, 1e-3)
+
+
+def _flight(pos, vel, s, frames: int) -> np.ndarray:
+    """(frames + 1, 3) centres of a free ball from pos, vel: gravity, floor bounces."""
+    p, v, floor = np.array(pos, dtype=float), np.array(vel, dtype=float), s.floor + s.ball_radius
+    out = [p.copy()]
+    for _ in range(frames):
+        v[2] -= s.gravity * FRAME_S
+        p += v * FRAME_S
+        if p[2] < floor:
+            p[2] = floor + (floor - p[2]) * s.restitution
+            if v[2] < 0:
+                v[2], v[:2] = -v[2] * s.restitution, v[:2] * BOUNCE_FRICTION
+        out.append(p.copy())
+    return np.array(out)
+
+
+def _capsule_gap(points, a, b) -> np.ndarray:
+    """Distances (...) of points to the segments a-b (broadcast)."""
+    ab = b - a
+    t = clip(np.add.reduce((points - a) * ab, axis=-1) / np.maximum(np.add.reduce(ab * ab, axis=-1), 1e-12), 0, 1)
+    return length(points - (a + t[..., None] * ab))
+
+
+def dribble_release_speed(height: float, apex: float, s) -> float:
+    """The downward speed (m/s, >= 0) a ball pushed at centre height `height` needs to bounce back up
+    to centre height `apex` (the pushing hand) with the floor's `restitution`:
+    e^2 (v^2 + 2 g d0) = 2 g da, d measured from where the centre is on the floor."""
+    rest = s.floor + s.ball_radius
+    d0, da = max(height - rest, 0.0), max(apex - rest, 0.0)
+    e2 = max(s.restitution, 1e-3) ** 2
+    return math.sqrt(max(2.0 * s.gravity * (da / e2 - d0), 0.0))
 
 
 def _steal(st, s, frame: _Frame, owner, shared: SharedBall):
@@ -186,6 +342,64 @@ def push_out_of_torso(st, rig, s, shared: bool) -> None:
     for k in range(len(a)):
         ball = _out_of_torso(s, ball, a[k:k + 1], b[k:k + 1], st.root_yaw[k:k + 1])
     st.ball_pos[:] = ball
+
+
+def leg_capsules(st, rig, s):
+    """(N, K, 3) starts, (N, K, 3) ends and (K,) radii of every character's leg capsules: thigh
+    (hip to knee) and shin (knee to ankle) of each leg the rig has."""
+    if not len(rig.leg_chains):
+        return None
+    upper, middle, end = rig.leg_chains.T
+    a = np.concatenate([st.g_pos[:, upper], st.g_pos[:, middle]], axis=1)
+    b = np.concatenate([st.g_pos[:, middle], st.g_pos[:, end]], axis=1)
+    radii = np.concatenate([np.full(len(upper), s.thigh_radius), np.full(len(upper), s.shin_radius)])
+    return a, b, radii
+
+
+def push_out_of_legs(st, rig, s, shared: bool) -> None:
+    """Every ball out of its character's leg capsules (a shared ball: out of everyone's), its
+    velocity into a leg reflected with `leg_restitution`."""
+    legs = leg_capsules(st, rig, s)
+    if legs is None:
+        return
+    a, b, radii = legs
+    rows = [np.arange(len(a))] if not shared else [np.array([k]) for k in range(len(a))]
+    ball, vel = (st.ball_pos, st.ball_vel) if not shared else (st.ball_pos[:1].copy(), st.ball_vel[:1].copy())
+    for k in rows:
+        fwd = yaw_vec(st.root_yaw[k])
+        for c in range(len(radii)):
+            if shared:
+                ball[:], vel[:] = out_of_capsule(ball, vel, a[k, c], b[k, c], radii[c] + s.ball_radius,
+                                                 s.leg_restitution, fwd)
+            else:
+                ball[k], vel[k] = out_of_capsule(ball[k], vel[k], a[k, c], b[k, c], radii[c] + s.ball_radius,
+                                                 s.leg_restitution, fwd)
+    if shared:
+        st.ball_pos[:], st.ball_vel[:] = ball, vel
+
+
+def out_of_capsule(ball, vel, a, b, need: float, restitution: float, forward):
+    """Balls (M, 3) with velocities (M, 3) out of the capsules a-b (M, 3) whose surface is `need`
+    from the axis: moved onto it along the nearest way out (on the axis itself: `forward` (M, 2),
+    made square to the axis), the velocity's part into the capsule reflected times `restitution`."""
+    ab = b - a
+    t = clip(np.add.reduce((ball - a) * ab, axis=-1) / np.maximum(np.add.reduce(ab * ab, axis=-1), 1e-12), 0, 1)
+    closest = a + t[:, None] * ab
+    d = ball - closest
+    dist = length(d)
+    inside = dist < need
+    if not inside.any():
+        return ball, vel
+    fwd = np.concatenate([forward, np.zeros((len(forward), 1))], axis=-1)
+    axis = unit(ab)
+    fwd = unit(fwd - np.sum(fwd * axis, axis=-1, keepdims=True) * axis)
+    normal = np.where((dist > 1e-6)[:, None], d / np.maximum(dist, 1e-9)[:, None], fwd)
+    ball, vel = np.array(ball), np.array(vel)
+    ball[inside] = closest[inside] + normal[inside] * need
+    into = np.sum(vel * normal, axis=-1)
+    hit = inside & (into < 0)
+    vel[hit] -= (1.0 + restitution) * into[hit, None] * normal[hit]
+    return ball, vel
 
 
 def _out_of_torso(s, ball, a, b, yaw):

@@ -26,16 +26,16 @@ from ..errors import CourtsideError
 from ..features import FPS, FRAME_S
 from ..labels import LABELS
 from ..skeleton import Skeleton
-from ..styles import Style, StyleNoise, get_style
+from ..styles import Style, StyleNoise, bound_control, bound_noise, get_style
 from . import ball_physics, decode, spin, steal, trajectory
 from .channels import COLUMN, NEUTRAL_VALUES, control_values, safe_dt, safe_turn_delta, sanitise_controls, turn_delta
 from .encode import CONTROL, KEY_SAMPLES, NOW, PAST_KEYS, Encoder, interpolate_keys
 from .network import Runtime
-from .pose import foot_ends, palms, pose
+from .pose import foot_ends, hands_to_ball, palms, pose
 from .rig import Rig, skeleton_for_bundle
 from .settings import ControllerSettings
 from .state import CharacterState, SharedBall
-from .vectors import unit, yaw_vec
+from .vectors import unit, wrap, yaw_vec
 
 START_SPACING_M = 1.5  # default start positions: this far apart along y
 BALL_AHEAD_M, BALL_HEIGHT_M = 0.3, 0.5  # a starting owner without a ball in its row gets one here
@@ -62,6 +62,14 @@ class StepResult:
     has_ball: bool = False  # this character controls the ball (its own, or the shared one)
     owner: int | None = None  # who controls the ball: the shared ball's owner (None: free); alone: self or None
     recoveries: int = 0  # network frames after which this character's non-finite state was restored
+
+
+def track_facing_lag(st, yaw_before: np.ndarray) -> None:
+    """The facing lag after a frame in which the root turned from `yaw_before`: less the root's turn
+    (each frame's is small, so its wrapped difference is the turn), kept equal modulo a whole turn
+    to heading + spin - root yaw (a finished spin's offset drops by a whole turn)."""
+    lag = st.facing_lag - wrap(st.root_yaw - yaw_before)
+    st.facing_lag = lag + wrap(st.heading + st.spin_offset - st.root_yaw - lag)
 
 
 class Controller:
@@ -116,6 +124,12 @@ class Controller:
         self.root_joint = self.rig.root_joint
         self.contact_count = len(self.layout.contact_bones)
         self._styles = self._make_styles(style, user_styles)
+        # The control block's columns the controls command: the current and future keys' position,
+        # direction, velocity and actions (a style may change them only within styles.CONTROL_BAND).
+        commanded = np.zeros((len(KEY_SAMPLES), CONTROL.width), dtype=bool)
+        for name in ("position", "direction", "velocity", "actions"):
+            commanded[:, getattr(CONTROL, name)] = True
+        self._commanded = commanded.ravel()
         self.reset(positions, yaws, inputs)
 
     def _make_styles(self, style, user_styles):
@@ -177,11 +191,18 @@ class Controller:
             x, g = (np.asarray(a, dtype=float).reshape(n, -1) for a in inputs)
         self.load_inputs(x, g)
         pose(st, self.rig, s)
-        for _ in range(int(round(s.warmup_s * FPS))):
-            self._tick(np.broadcast_to(NEUTRAL_VALUES, (n, len(NEUTRAL_VALUES))))
+        # Warm-up: the ball goes where the network puts it (the start pose has no hand on it yet), so
+        # the take starts with the ball in the dribbling hand's rhythm; physics from the first step on.
+        physics, s.free_ball_physics = s.free_ball_physics, False
+        try:
+            for _ in range(int(round(s.warmup_s * FPS))):
+                self._tick(np.broadcast_to(NEUTRAL_VALUES, (n, len(NEUTRAL_VALUES))))
+        finally:
+            s.free_ball_physics = physics
         # The feet lock afresh where the settled pose puts them (not where the mean pose had them).
         self.state.locked[:] = False
         self.state.lock_weight[:] = 0.0
+        self.state.plant_weight[:] = 0.0
         self.frame = 0
         self._start_state = self._capture()
         if not np.isfinite(self._start_state[0]).all():
@@ -264,8 +285,10 @@ class Controller:
     def _tick(self, values: np.ndarray, heading_step=None):
         """One network frame: the stages in order."""
         st, s, rig = self.state, self.settings, self.rig
+        yaw = st.root_yaw.copy()
         rate = trajectory.advance_heading(st, values, s, heading_step)
         spin.control(st, values[:, COLUMN["spin"]], s)
+        st.facing_lag = st.facing_lag + st.heading_step + st.spin_step  # the command moved on
         has_ball = self.has_ball
         target_velocity = trajectory.blend_target(st, values, s, rate, has_ball)
         spin.follow_travel(st, target_velocity, s)
@@ -276,6 +299,7 @@ class Controller:
         x_norm, g_norm = self.runtime.normalise(x, g)
         self._apply_style(x_norm)
         self.advance(self.runtime.denormalise(self.runtime.forward(x_norm, g_norm)), values)
+        track_facing_lag(self.state, yaw)
         self.frame += 1
 
     def advance(self, y: np.ndarray, values: np.ndarray | None = None):
@@ -287,17 +311,22 @@ class Controller:
         shoot = np.zeros(self.n) if values is None else np.asarray(values)[:, COLUMN["shoot"]]
         ball_physics.step_ball(st, self.rig, self.settings, out.ball, facing, shoot,
                                self.shared if self.shared_ball else None)
+        hands_to_ball(st, self.rig, self.settings)
 
     def _apply_style(self, x_norm):
         """Style: the control block through the control autoencoder, its latent code moved by the
-        style's seeded noise (skipped for steady styles)."""
+        style's seeded noise bounded to the usable band; the change that makes to the decoded block
+        is added to the block, the commanded trajectory's part of it bounded (`styles.bound_control`;
+        skipped for steady styles)."""
         active = [i for i, st in enumerate(self._styles) if not st.deterministic]
         if not active:
             return
         block = self.layout.input("control")
         z = self.runtime.encode(x_norm[active, block])
         eps = np.stack([self.noise[i].sample(FRAME_S) * self._styles[i].amplitude for i in active])
-        x_norm[active, block] = self.runtime.decode(z + eps.astype(np.float32))
+        eps = bound_noise(eps, self.bundle["control.latent_std"])
+        change = self.runtime.decode(z + eps.astype(np.float32)) - self.runtime.decode(z)
+        x_norm[active, block] += bound_control(change, self._commanded).astype(x_norm.dtype)
 
     # ---- recovery from a non-finite state ----
     def _capture(self) -> tuple:

@@ -75,13 +75,60 @@ def apply_two_bone(g_rot: np.ndarray, upper, middle, knee: np.ndarray, hip: np.n
     g_rot[..., middle, :] = quat.multiply(hip, quat.multiply(knee, g_rot[..., middle, :]))
 
 
+class FootSoles:
+    """Where each foot of a rig can touch the floor, from its rest pose (the foot flat, as the
+    mannequin's sole is made): a heel point under the ankle and a ball point under the toe joint on
+    the rest pose's sole (the lowest of the ankle, the toe joint and the toe end), and the toe end
+    itself; each as an offset in its bone's frame (rest rotations: the world's).
+
+    `lowest(g_rot, g_pos)` is (N, S) the lowest of them for the rig's legs (`rig.leg_sides`)."""
+
+    def __init__(self, rig):
+        sk = rig.skeleton
+        rest = np.zeros((len(sk.names), 3))
+        for j, p in enumerate(sk.parents):  # rest pose: identity rotations, offsets summed
+            rest[j] = sk.offsets[j] + (rest[p] if p >= 0 else 0.0)
+        self.joints, self.offsets = [], []  # per leg side: (K,) joints and (K, 3) offsets
+        for side, (_, _, ankle) in zip(rig.leg_sides, rig.leg_chains):
+            k = np.flatnonzero(rig.foot_sides == side)
+            toe = int(rig.foot_joints[k[0]]) if len(k) else ankle
+            tail = rig.foot_tails[k[0], :, 0] if len(k) else np.zeros(3)
+            sole = min(rest[ankle, 2], rest[toe, 2], rest[toe, 2] + tail[2])
+            joints = [ankle, toe, toe]
+            offsets = [np.array([0.0, 0.0, sole - rest[ankle, 2]]), np.array([0.0, 0.0, sole - rest[toe, 2]]), tail]
+            self.joints.append(joints)
+            self.offsets.append(np.array(offsets))
+        self.joints = np.array(self.joints, dtype=int).reshape(-1, 3)  # (S, 3)
+        self.offsets = np.array(self.offsets, dtype=float).reshape(-1, 3, 3)  # (S, 3, 3)
+
+    def points(self, g_rot, g_pos) -> np.ndarray:
+        """(N, S, 3, 3) the sole points of each leg's foot in the world."""
+        m = matrix(g_rot[:, self.joints])  # (N, S, 3, 3, 3)
+        return g_pos[:, self.joints] + (m @ self.offsets[None, ..., None])[..., 0]
+
+    def lowest(self, g_rot, g_pos) -> np.ndarray:
+        return self.points(g_rot, g_pos)[..., 2].min(axis=-1)
+
+
+def foot_soles(rig) -> FootSoles:
+    """The rig's `FootSoles` (made once per rig)."""
+    soles = getattr(rig, "_foot_soles", None)
+    if soles is None:
+        soles = FootSoles(rig)
+        rig._foot_soles = soles
+    return soles
+
+
 def lock_feet(st, rig, s, g_rot, g_pos, toes) -> bool:
     """Foot locking: update the lock state and bend the legs in g_rot (in place) so that the
     foot ends (toe tips, where the contact detector measures a foot contact) stay where they
-    touched down, never below the floor. The feet keep the world rotation the network gave
-    them, so a heel still lifts and rolls over the locked toe. A lock the leg cannot hold
-    without stretching beyond `max_leg_extension` slides just enough. Returns whether a leg
-    changed."""
+    touched down on the floor, with the foot's lowest sole point (`FootSoles`: heel, ball or toe
+    tip, from the rest pose) on the floor, never below it. The feet keep the world rotation the
+    network gave them, so a heel still lifts and rolls over the locked toe. Planting (the foot
+    brought down onto the floor) blends in over `lock_blend_in_s` and, letting go, out over
+    `plant_release_s`, so a lock never pops; a foot the leg cannot reach down to is planted as
+    low as it reaches (the lock does not slide for it). A lock the leg cannot hold without stretching beyond `max_leg_extension` slides
+    just enough. Returns whether a leg changed."""
     sides = rig.leg_sides
     if not len(sides):
         return False
@@ -91,14 +138,21 @@ def lock_feet(st, rig, s, g_rot, g_pos, toes) -> bool:
     np.sin(st.root_yaw, out=right[:, 0])
     right[:, 1] = -np.cos(st.root_yaw)
     toe = toes[:, sides]  # (N, S, 3)
+    # How far the foot's lowest sole point is above the floor (negative: below it).
+    drop = foot_soles(rig).lowest(g_rot, g_pos) - s.floor  # (N, S)
     lock_pos = st.lock_pos[:, sides]
     previous = st.lock_weight[:, sides]
     start = on & ~st.locked[:, sides]
     if start.any():  # a new lock starts where the toe is shown (still blending out of an old lock: there)
         shown = toe + (lock_pos - toe) * previous[..., None]
         lock_pos[..., :2] = np.where(start[..., None], shown[..., :2], lock_pos[..., :2])
-        lock_pos[..., 2] = np.where(start, np.maximum(toe[..., 2], s.floor), lock_pos[..., 2])
+    # (the height the network has the toe at while locked: letting go, its lift from there releases the lock)
+    lock_pos[..., 2] = np.where(on, toe[..., 2], lock_pos[..., 2])
     st.locked[:, sides] = on
+    plant = st.plant_weight[:, sides]
+    plant = clip(plant + np.where(on, FRAME_S / max(s.lock_blend_in_s, 1e-6), -FRAME_S / max(s.plant_release_s, 1e-6)),
+                 0.0, 1.0)
+    st.plant_weight[:, sides] = plant
     grow = on
     # The lock slides after the network's toe once it is lock_max_offset_m away on the floor.
     offset = lock_pos[..., :2] - toe[..., :2]
@@ -117,12 +171,15 @@ def lock_feet(st, rig, s, g_rot, g_pos, toes) -> bool:
     # A lock starts where the toe is shown, so it holds at once (no blend in, no jump).
     w = np.where(grow, 1.0, release)
     st.lock_weight[:, sides] = w
-    target = toe + (lock_pos - toe) * w[..., None]
-    # Letting go, the toe lifts as the network lifts it while it slides back under the leg.
-    target[..., 2] = np.maximum(np.where(grow, target[..., 2], np.maximum(target[..., 2], toe[..., 2])), s.floor)
+    # (letting go: the toe eases back to the network's along a smoothstep of the weight, no corner)
+    target = toe + (lock_pos - toe) * np.where(grow, w, smoothstep(w))[..., None]
+    # Height: the planted foot brought down onto the floor by the plant weight (letting go, the foot
+    # lifts as the network lifts it: the weights fade); whatever the weights, no sole point below it.
+    down = drop * smoothstep(np.minimum(plant, w))
+    target[..., 2] = np.maximum(toe[..., 2] - down, toe[..., 2] - drop)
     # Pivoting on the other foot in a spin: this one swings round, lifted off the floor.
     swing = (st.pivot_side[:, None] >= 0) & (st.pivot_side[:, None] != sides[None])
-    moving = w > 0
+    moving = (w > 0) | (drop < 0)
     if swing.any():  # (no swing: no lift to add)
         lift = np.where(swing, (s.spin_swing_lift_m * st.spin_weight * st.pivot_weight)[:, None], 0.0)
         target[..., 2] += lift
@@ -133,9 +190,16 @@ def lock_feet(st, rig, s, g_rot, g_pos, toes) -> bool:
         return False
     ankle, hip_pos = g_pos[:, end], g_pos[:, upper]
     goal = target - (toe - ankle)
+    limit = s.max_leg_extension * rig.leg_lengths  # (S,)
+    # Planted lower than the leg reaches (the network stands the hips too high for it): down only
+    # as far as the leg reaches, never higher than the network has the foot, so the lock does not
+    # slide for the plant's sake.
+    d = goal - hip_pos
+    flat2 = d[..., 0] ** 2 + d[..., 1] ** 2
+    lowest_reach = hip_pos[..., 2] - np.sqrt(np.maximum(limit ** 2 - flat2, 0.0))
+    goal[..., 2] = np.maximum(goal[..., 2], np.minimum(lowest_reach, ankle[..., 2]))
     d = goal - hip_pos
     reach = np.sqrt(np.add.reduce(d * d, axis=-1))
-    limit = s.max_leg_extension * rig.leg_lengths  # (S,)
     over = (reach > limit) & active.any(axis=0)  # (a leg at rest is left alone)
     if over.any():  # slide the lock horizontally towards the hip, just enough
         flat = np.sqrt(np.sum(d[..., :2] * d[..., :2], axis=-1))

@@ -9,11 +9,13 @@ from __future__ import annotations
 import numpy as np
 
 from .. import quat
+from ..features import FRAME_S
 from .encode import POSTURE
 from .foot_ik import lock_feet
 from .rig import HAND_OFFSET, Rig
 from .steal import reach_for_ball
-from .vectors import cross, matrix, unit
+from .foot_ik import apply_two_bone, two_bone_ik
+from .vectors import clip, cross, matrix, smoothstep, unit
 
 
 def rotations_from_axes(forward: np.ndarray, up: np.ndarray) -> np.ndarray:
@@ -87,3 +89,40 @@ def palms(rig: Rig, g_rot, g_pos) -> np.ndarray:
         offset = (HAND_OFFSET * matrix(g_rot[:, j]) @ rig.palm_dirs)[..., 0]
         out[:, rig.palm_sides] = g_pos[:, j] + offset
     return out
+
+
+def hands_to_ball(state, rig: Rig, settings) -> bool:
+    """The hands holding the ball (`state.hand_grip`, set by the ball stage) are guided onto its
+    surface by the arm's two-bone IK, by their grip (followed at most over `hand_ik_blend_s`, so an
+    arm never snaps; the hand keeps its world rotation), so a hand that moves the ball touches it.
+    Returns whether an arm changed (state's pose updated)."""
+    st = state
+    rise = FRAME_S / max(settings.hand_ik_blend_s, 1e-6)
+    st.hand_reach = clip(st.hand_reach + clip(st.hand_grip - st.hand_reach, -rise, rise), 0.0, 1.0)
+    grip = smoothstep(st.hand_reach)
+    if not grip.any():
+        return False
+    g_rot = st.g_rot.copy()
+    g_pos = st.g_pos
+    left = np.stack([-np.sin(st.root_yaw), np.cos(st.root_yaw), np.zeros(len(g_rot))], axis=-1)
+    palm = palms(rig, g_rot, g_pos)
+    changed = False
+    for side, chain in enumerate(rig.arms):
+        w = grip[:, side]
+        if chain is None or rig.hands[side] is None or not (w > 0).any():
+            continue
+        upper, middle, hand = chain
+        to_ball = st.ball_pos - palm[:, side]
+        gap = np.linalg.norm(to_ball, axis=-1, keepdims=True)
+        surface = st.ball_pos - settings.ball_radius * to_ball / np.maximum(gap, 1e-9)
+        wrist = g_pos[:, hand]
+        goal = wrist + (surface - palm[:, side]) * w[:, None]
+        elbow, swing = two_bone_ik(g_pos[:, upper], g_pos[:, middle], wrist, goal, left)
+        rows = (w > 0)[:, None]
+        apply_two_bone(g_rot, upper, middle, np.where(rows, elbow, quat.identity()),
+                       np.where(rows, swing, quat.identity()))
+        changed = True
+    if changed:
+        st.g_rot, st.g_pos = g_rot, positions(rig, g_rot, st.root_translation)
+        st.local_rot = locals_from_world(rig, g_rot)
+    return changed

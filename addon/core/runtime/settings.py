@@ -34,7 +34,9 @@ class ControllerSettings:
     ball_contact_threshold: float = 0.1  # ball-floor contact: the ball is snapped to the floor smoothly up to this
     # Letting go: the lock follows the network's toe back as the toe lifts (fully by lock_lift_m above
     # where it was locked), at most over lock_blend_out_s, and after lock_hold_s whatever the height.
-    lock_blend_out_s: float = 0.2
+    lock_blend_out_s: float = 0.3
+    lock_blend_in_s: float = 0.4  # a lock brings the foot down onto the floor over this ...
+    plant_release_s: float = 0.15  # ... and letting go lifts it back to the network's height over this
     lock_lift_m: float = 0.05
     lock_hold_s: float = 0.4
     max_leg_extension: float = 0.975  # of the leg's length (the network's own legs: 99 % below 0.975)
@@ -50,6 +52,23 @@ class ControllerSettings:
     shot_windup_s: float = 0.5  # shoot held this long releases the ball ...
     shot_release_height: float = 1.9  # ... or the ball rising above this height does
     torso_radius: float = 0.13  # capsule from the hips to the neck the ball cannot enter
+    # Legs: capsules along the thigh (hip to knee) and the shin (knee to ankle) the ball cannot enter;
+    # a ball pushed out has the part of its velocity into the leg reflected (times leg_restitution).
+    thigh_radius: float = 0.02
+    shin_radius: float = 0.015
+    leg_restitution: float = 0.0
+    # A ball obeys physics unless a hand holds it: a palm predicting contact within hand_hold_m of the
+    # ball's surface holds it fully, none from hand_reach_m on (within it the arm's IK reaches for the
+    # ball first, then the ball moves with the hand); the grip takes hold over grip_blend_s.
+    hand_hold_m: float = 0.04
+    hand_reach_m: float = 0.55
+    grip_blend_s: float = 0.12
+    hand_ik_blend_s: float = 0.2  # the arm IK onto a held ball follows the grip at most this fast (0 to 1)
+    free_ball_physics: bool = True  # False: a controlled ball follows the network wherever the hands are
+    # A dribbling push is as fast as the bounce back up to the hand needs, and aimed clear of the legs;
+    # the ball comes back up dribble_rise_m above where the hand took it (still rising into it).
+    dribble_return: bool = True
+    dribble_rise_m: float = 0.05
     floor: float = 0.0
     # Dribble interaction: pivot height and momentum for dribble_height / dribble_frequency 0..1
     # (0.5 = the CMU dribbling mean: 0.64 m and 1.68 m/s).

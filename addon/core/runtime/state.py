@@ -35,6 +35,7 @@ class CharacterState:
     steal_side: np.ndarray  # (N,) the stealing hand (0 left, 1 right)
     steal_block: np.ndarray  # (N,) seconds until the character may steal (it just lost the ball)
     pending_turn: np.ndarray  # (N,) a per-step turn not yet spread over frames
+    facing_lag: np.ndarray  # (N,) the commanded facing (heading + spin) less the root's, unwrapped: its sign says which way round to turn
     # histories (30 Hz samples) and predictions
     traj: np.ndarray  # (N, 61, 17) control rows: -1 s .. now .. +1 s
     ball_hist: np.ndarray  # (N, 31, 3) ball positions -1 s .. now
@@ -50,6 +51,11 @@ class CharacterState:
     ball_vel: np.ndarray  # (N, 3)
     since_release: np.ndarray  # (N,) seconds since the ball left the hands
     shoot_time: np.ndarray  # (N,) seconds shoot has been held (negative: this press has shot)
+    hand_weight: np.ndarray  # (N,) how much the character's hands hold its ball, 0 (free flight) .. 1
+    hand_grip: np.ndarray  # (N, 2) how much each palm wants onto the ball's surface (the ball stage), 0 .. 1
+    hand_reach: np.ndarray  # (N, 2) how much it is (the arm IK's weight, following hand_grip smoothly)
+    dribble_top: np.ndarray  # (N,) the highest the ball's centre was in the hand this touch (a push returns it there)
+    dribble_spot: np.ndarray  # (N, 2) where on the floor it was then, in the root frame
     contacts: np.ndarray  # (N, C) predicted contacts, 0..1
     actions: np.ndarray  # (N, 5) predicted actions
     # foot locks
@@ -57,6 +63,7 @@ class CharacterState:
     lock_weight: np.ndarray  # (N, 2)
     locked: np.ndarray  # (N, 2) a contact holds the lock
     unlocked_s: np.ndarray  # (N, 2) seconds since it let go
+    plant_weight: np.ndarray  # (N, 2) how far a locked foot is brought down onto the floor, 0..1
     # the posed result
     root_translation: np.ndarray  # (N, 3) the root joint's translation
     g_rot: np.ndarray  # (N, J, 4) world rotations
@@ -69,15 +76,16 @@ class CharacterState:
             root_pos=zeros((n, 3)), root_yaw=zeros(n), heading=zeros(n), spin_offset=zeros(n), spin_goal=zeros(n),
             spin_speed=zeros(n), spin_weight=zeros(n), spin_velocity=zeros((n, 2)), pivot_side=np.full(n, -1),
             spin_step=zeros(n), heading_step=zeros(n), pivot_weight=zeros(n), steal_weight=zeros(n),
-            steal_side=zeros(n, dtype=int), steal_block=zeros(n), pending_turn=zeros(n),
+            steal_side=zeros(n, dtype=int), steal_block=zeros(n), pending_turn=zeros(n), facing_lag=zeros(n),
             traj=zeros((n, SAMPLES, CONTROL_PER_KEY)), ball_hist=zeros((n, PAST + 1, 3)),
             ball_vel_hist=zeros((n, PAST + 1, 3)), contact_hist=zeros((n, PAST + 1, contacts)),
             phase_hist=zeros((n, PAST + 1, contacts, PHASE_PER_BONE)),
             phase_future=zeros((n, PHASE_KEYS, contacts, PHASE_PER_BONE)), posture=zeros((n, bones, POSTURE_PER_BONE)),
             local_rot=np.broadcast_to(quat.identity(), (n, joints, 4)).copy(), ball_free=zeros(n, dtype=bool),
             ball_pos=zeros((n, 3)), ball_vel=zeros((n, 3)), since_release=np.full(n, NEVER_S), shoot_time=zeros(n),
+            hand_weight=zeros(n), hand_grip=zeros((n, 2)), hand_reach=zeros((n, 2)), dribble_top=zeros(n), dribble_spot=zeros((n, 2)),
             contacts=zeros((n, contacts)), actions=zeros((n, labels)), lock_pos=zeros((n, 2, 3)),
-            lock_weight=zeros((n, 2)), locked=zeros((n, 2), dtype=bool), unlocked_s=zeros((n, 2)),
+            lock_weight=zeros((n, 2)), locked=zeros((n, 2), dtype=bool), unlocked_s=zeros((n, 2)), plant_weight=zeros((n, 2)),
             root_translation=zeros((n, 3)), g_rot=np.broadcast_to(quat.identity(), (n, joints, 4)).copy(),
             g_pos=zeros((n, joints, 3)))
 

@@ -86,8 +86,11 @@ def blend_target(st, values: np.ndarray, s, rate: np.ndarray, has_ball: np.ndarr
     future[..., CONTROL.position] = st.traj[:, NOW, None, CONTROL.position] + np.cumsum(blended, axis=1)
     direction = future[..., CONTROL.direction]
     pred_yaw = np.arctan2(direction[..., 1], direction[..., 0])
-    target_yaw = np.arctan2(facing[..., 1], facing[..., 0])
-    future[..., CONTROL.direction] = yaw_vec(pred_yaw + wrap(target_yaw - pred_yaw) * w_dir[..., 0])
+    # The way round to the commanded facing comes from the command (the unwrapped lag of the root
+    # behind it, `state.facing_lag`), not from the shorter way from the network's own prediction:
+    # a 190 degree left turn stays a left turn while the character lags more than half a turn behind.
+    turn = st.facing_lag[:, None] + rate[:, None] * TAU - wrap(pred_yaw - st.root_yaw[:, None])
+    future[..., CONTROL.direction] = yaw_vec(pred_yaw + turn * w_dir[..., 0])
     future[..., CONTROL.velocity] += (velocity - future[..., CONTROL.velocity]) * w_vel
     future[..., CONTROL.actions] += (actions[:, None] - future[..., CONTROL.actions]) * w_act
     # Dribble interaction: where (interaction vector), how high, how fast.

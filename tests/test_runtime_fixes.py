@@ -1,0 +1,255 @@
+"""The run-time fixes of docs/evaluation.md ("Runtime fixes"): a free ball obeys physics and only a
+hand within reach changes it, the ball stays out of the legs, styles keep control (the noise inside
+the usable band, the commanded trajectory and the turn direction kept), and foot locks plant the
+foot's sole on the floor. Analytic cases first, then the shipped default network on the presets."""
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from addon.core.bundle import load_bundle
+from addon.core.control_curves import load_control_preset
+from addon.core.evaluation.harness import control_measures, roles_for
+from addon.core.evaluation.motion import ball_measures, motion_from_synthesis
+from addon.core.features import FPS, FRAME_S
+from addon.core.library import load_clip
+from addon.core.runtime import ball_physics
+from addon.core.runtime.ball_physics import (dribble_release_speed, hand_grips, leg_capsules, out_of_capsule,
+                                              push_out_of_legs)
+from addon.core.runtime.controller import Controller, track_facing_lag
+from addon.core.runtime.foot_ik import FootSoles, foot_soles
+from addon.core.runtime.settings import ControllerSettings
+from addon.core.runtime.state import CharacterState
+from addon.core.runtime.vectors import wrap
+from addon.core.styles import CONTROL_BAND, NOISE_BAND, Style, bound_control, bound_noise, get_style
+from addon.core.synthesis import synthesize
+
+REPO = Path(__file__).resolve().parents[1]
+DEFAULT = REPO / "presets" / "models" / "default.npz"
+
+
+@pytest.fixture(scope="module")
+def default(cmu):
+    if not DEFAULT.is_file():
+        pytest.skip("presets/models/default.npz is not there yet")
+    return load_bundle(DEFAULT), load_clip(cmu / "06_02.bvh").skeleton
+
+
+def synthesised(bundle, skeleton, preset: str, style=None, seconds=None):
+    curves = load_control_preset(preset)
+    length = curves.duration if seconds is None else seconds
+    settings = ControllerSettings()
+    syn = synthesize(bundle, curves, length, style or Style(name="none"), skeleton, settings)
+    m = motion_from_synthesis(syn, roles_for(bundle, skeleton), settings.floor)
+    return syn, m, {**ball_measures(m), **control_measures(m, curves.frames(FPS, length), settings)}
+
+
+# -- a free ball obeys physics ---------------------------------------------------------------------------
+
+def test_hand_grips_need_a_palm_within_reach_and_a_predicted_contact():
+    s = ControllerSettings()
+    ball = np.array([0.0, 0.0, 1.0])
+    palms = np.array([[s.ball_radius + s.hand_hold_m * 0.5, 0.0, 1.0],  # touching
+                      [s.ball_radius + s.hand_reach_m + 0.01, 0.0, 1.0]])  # out of reach
+    assert hand_grips(s, palms, np.array([1.0, 1.0]), ball) == pytest.approx([1.0, 0.0])
+    assert hand_grips(s, palms, np.array([0.0, 1.0]), ball) == pytest.approx([0.0, 0.0])  # no contact: no grip
+    halfway = np.array([[s.ball_radius + 0.5 * (s.hand_hold_m + s.hand_reach_m), 0.0, 1.0]] * 2)
+    assert hand_grips(s, halfway, np.array([1.0, 1.0]), ball) == pytest.approx([0.5, 0.5])
+
+
+def test_dribble_release_speed_bounces_the_ball_back_to_the_hand():
+    s = ControllerSettings()
+    rest = s.floor + s.ball_radius
+    for height, apex in ((0.6, 0.9), (0.9, 0.9), (0.5, 1.1)):
+        v = dribble_release_speed(height, apex, s)
+        impact = np.sqrt(v * v + 2 * s.gravity * (height - rest))
+        assert rest + (s.restitution * impact) ** 2 / (2 * s.gravity) == pytest.approx(apex)
+
+
+def test_a_ball_released_mid_air_with_no_hand_near_follows_a_parabola_and_bounces(default):
+    bundle, skeleton = default
+    s = ControllerSettings()
+    c = Controller(bundle, skeleton, positions=[[0.0, 0.0, 0.0]], settings=s)
+    st = c.state
+    start = st.root_pos[0] + np.array([0.0, 1.0, 1.6])  # a metre to the left, above the head
+    v0 = np.array([0.3, 0.2, 1.0])
+    st.ball_pos[0], st.ball_vel[0] = start, v0
+    st.hand_weight[0] = 0.0
+    z, vz, free_flight = [start[2]], [v0[2]], True
+    for n in range(1, 40):
+        r = c.step(FRAME_S)[0]
+        gap = np.linalg.norm(c.palms()[0] - r.ball, axis=-1).min() - s.ball_radius
+        assert gap > s.hand_reach_m  # no hand anywhere near: nothing but physics moves it
+        z.append(r.ball[2])
+        vz.append(c.state.ball_vel[0, 2])
+        if free_flight and vz[-1] < 0 and vz[-2] >= 0 or vz[-1] > vz[-2]:
+            pass
+        if free_flight and r.ball[2] > s.ball_radius + 0.3:
+            # the discrete parabola: v -= g dt, then p += v dt, every frame from the release
+            expected = start + n * FRAME_S * v0 - s.gravity * FRAME_S ** 2 * n * (n + 1) / 2 * np.array([0, 0, 1])
+            np.testing.assert_allclose(r.ball, expected, atol=1e-9)
+        elif vz[-1] > 0 > vz[-2]:  # the bounce: on the floor, going up at restitution x the impact speed
+            free_flight = False
+            impact = vz[-2] - s.gravity * FRAME_S
+            assert vz[-1] == pytest.approx(-s.restitution * impact)
+            assert z[-1] < s.ball_radius + abs(impact) * FRAME_S
+            break
+    assert not free_flight, "the ball never reached the floor"
+    low = np.flatnonzero((np.diff(np.sign(np.diff(z))) > 0)) + 1  # low points of the height
+    assert all(z[k] < s.ball_radius + 0.3 for k in low)  # no turn in mid-air
+
+
+# -- the ball and the legs ---------------------------------------------------------------------------------
+
+def test_a_ball_placed_inside_a_leg_capsule_is_pushed_out_and_its_velocity_reflected():
+    a, b = np.array([[0.0, 0.0, 0.5]]), np.array([[0.0, 0.0, 0.1]])
+    need = 0.2
+    ball = np.array([[0.05, 0.0, 0.3]])  # 5 cm in front of the shin's axis
+    vel = np.array([[-2.0, 0.5, -1.0]])  # moving into it
+    out, v = out_of_capsule(ball, vel, a, b, need, 0.5, np.array([[1.0, 0.0]]))
+    np.testing.assert_allclose(out, [[need, 0.0, 0.3]])  # out along the nearest way, onto the surface
+    np.testing.assert_allclose(v, [[1.0, 0.5, -1.0]])  # the normal part reflected at half its speed
+    # On the axis itself: out of the front (the facing), square to the axis.
+    out, _ = out_of_capsule(np.array([[0.0, 0.0, 0.3]]), np.zeros((1, 3)), a, b, need, 0.5, np.array([[0.0, 1.0]]))
+    np.testing.assert_allclose(out, [[0.0, need, 0.3]], atol=1e-12)
+    # Outside: untouched.
+    far = np.array([[0.3, 0.0, 0.3]])
+    out, v = out_of_capsule(far, vel, a, b, need, 0.5, np.array([[1.0, 0.0]]))
+    np.testing.assert_allclose(out, far)
+    np.testing.assert_allclose(v, vel)
+
+
+def test_the_controller_pushes_the_ball_out_of_the_posed_legs(default):
+    bundle, skeleton = default
+    c = Controller(bundle, skeleton, positions=[[0.0, 0.0, 0.0]])
+    c.step(FRAME_S)
+    st, s = c.state, c.settings
+    a, b, radii = leg_capsules(st, c.rig, s)
+    for k in range(a.shape[1]):  # every thigh and shin
+        st.ball_pos[0] = 0.5 * (a[0, k] + b[0, k])
+        st.ball_vel[0] = 0.0
+        push_out_of_legs(st, c.rig, s, False)
+        gaps = ball_physics._capsule_gap(st.ball_pos[0][None], a[0], b[0]) - radii
+        assert gaps.min() >= s.ball_radius - 1e-9
+
+
+# -- styles keep control -------------------------------------------------------------------------------------
+
+def test_style_noise_is_clipped_to_the_band():
+    rng = np.random.default_rng(0)
+    std = rng.uniform(0.1, 2.0, 110)
+    for amplitude in (0.25, 0.5, 0.75, 1.0, 3.0):
+        offset = bound_noise(amplitude * rng.standard_normal((4, 110)) * std, std)
+        rms = np.sqrt(np.mean((offset / std) ** 2, axis=-1))
+        assert (rms <= NOISE_BAND[1] + 1e-12).all()
+        assert (np.abs(offset / std) <= 2.0 * NOISE_BAND[1] + 1e-12).all()
+    small = 0.2 * std * np.sign(rng.standard_normal(110))  # inside the band: kept as it is
+    np.testing.assert_allclose(bound_noise(small, std), small)
+    big = 5.0 * std  # a whole-sale offset is scaled down keeping its direction
+    np.testing.assert_allclose(bound_noise(big, std), NOISE_BAND[1] * std)
+
+
+def test_bound_control_keeps_the_commanded_columns_within_the_band():
+    change = np.array([[0.9, -0.9, 0.1, 5.0]])
+    mask = np.array([True, True, True, False])
+    np.testing.assert_allclose(bound_control(change, mask), [[CONTROL_BAND, -CONTROL_BAND, 0.1, 5.0]])
+
+
+def test_the_controller_applies_only_the_bounded_change_of_the_noise(default, monkeypatch):
+    """With a zero offset the style changes nothing (the autoencoder's reconstruction error never
+    reaches the network); any amplitude's latent offset stays within the band."""
+    bundle, skeleton = default
+    offsets = []
+    import addon.core.runtime.controller as controller_module
+    real = controller_module.bound_noise
+
+    def spy(eps, std):
+        out = real(eps, std)
+        offsets.append((np.asarray(out), np.asarray(std)))
+        return out
+    monkeypatch.setattr(controller_module, "bound_noise", spy)
+    huge = Style(name="huge", seed=4, amplitude=3.0)
+    c = Controller(bundle, skeleton, positions=[[0.0, 0.0, 0.0]], style=huge)
+    for _ in range(5):
+        c.step(FRAME_S, {"move_x": 0.5})
+    for out, std in offsets:
+        assert np.sqrt(np.mean((out / std) ** 2)) <= NOISE_BAND[1] + 1e-9
+    zero = Style(name="zero", seed=4, amplitude=1e-12)  # noise on, but as good as none
+    a = Controller(bundle, skeleton, positions=[[0.0, 0.0, 0.0]], style=zero)
+    b = Controller(bundle, skeleton, positions=[[0.0, 0.0, 0.0]])
+    for _ in range(10):
+        ra, rb = a.step(FRAME_S, {"move_x": 0.5})[0], b.step(FRAME_S, {"move_x": 0.5})[0]
+    np.testing.assert_allclose(ra.positions, rb.positions, atol=1e-3)
+
+
+def test_the_facing_lag_keeps_the_way_round():
+    st = CharacterState.start(1, 3, 1, 5, 5)
+    st.heading[:] = np.radians(200.0)  # commanded: 200 degrees to the left of where the root faces
+    st.facing_lag[:] = np.radians(200.0)
+    yaw = st.root_yaw.copy()
+    st.root_yaw[:] = wrap(st.root_yaw + np.radians(5.0))  # the root turns 5 degrees left
+    track_facing_lag(st, yaw)
+    assert np.degrees(st.facing_lag[0]) == pytest.approx(195.0)  # still 195 to the left, not 165 to the right
+
+
+@pytest.mark.parametrize("style", ["lively", "loose", "wild"])
+def test_a_styled_turn_keeps_the_commanded_direction(default, style):
+    bundle, skeleton = default
+    _, _, measures = synthesised(bundle, skeleton, "turn", get_style(style))
+    assert abs(measures["turn_error_deg"]) < 90.0, measures["turn_error_deg"]
+
+
+# -- feet ------------------------------------------------------------------------------------------------------
+
+def test_foot_soles_from_the_rest_pose(default):
+    bundle, skeleton = default
+    c = Controller(bundle, skeleton, positions=[[0.0, 0.0, 0.0]])
+    soles = FootSoles(c.rig)
+    assert foot_soles(c.rig) is foot_soles(c.rig)
+    rest = np.zeros((len(skeleton.names), 3))
+    for j, p in enumerate(skeleton.parents):
+        rest[j] = skeleton.offsets[j] + (rest[p] if p >= 0 else 0.0)
+    identity = np.broadcast_to([1.0, 0.0, 0.0, 0.0], (1, len(skeleton.names), 4))
+    points = soles.points(identity, rest[None])[0]  # (S, 3, 3): heel, ball, toe tip per leg
+    for side, (_, _, ankle) in enumerate(c.rig.leg_chains):
+        sole = points[side, :, 2].min()
+        np.testing.assert_allclose(points[side, :2, 2], sole)  # heel and ball on the sole, flat
+        np.testing.assert_allclose(points[side, 0, :2], rest[ankle, :2])  # the heel under the ankle
+
+
+def test_a_planted_foot_lowest_point_is_on_its_floor(default):
+    """Fully planted, the foot's lowest sole point is on the floor, unless the leg is stretched
+    straight (the network stands the hips too high for that foot: then it is as low as the leg
+    reaches); never below the floor."""
+    bundle, skeleton = default
+    c = Controller(bundle, skeleton, positions=[[0.0, 0.0, 0.0]])
+    soles, planted = foot_soles(c.rig), 0
+    upper, _, ankle = c.rig.leg_chains.T
+    for f in range(150):
+        c.step(FRAME_S, {"move_x": 0.7 if f > 20 else 0.0})
+        st = c.state
+        lowest = soles.lowest(st.g_rot, st.g_pos)[0]
+        assert (lowest >= c.settings.floor - 1e-6).all()  # never below the floor
+        reach = np.linalg.norm(st.g_pos[0, ankle] - st.g_pos[0, upper], axis=-1)
+        stretched = reach > c.settings.max_leg_extension * c.rig.leg_lengths - 1e-4
+        full = (st.lock_weight[0] >= 1.0) & (st.plant_weight[0] >= 1.0) & ~stretched
+        np.testing.assert_allclose(lowest[full], c.settings.floor, atol=1e-4)
+        planted += int(full.sum())
+    assert planted > 50
+
+
+# -- the forward dribble and the crossover still read as basketball ---------------------------------------------
+
+@pytest.mark.parametrize("preset, gap_cm", [("dribble_forward", 2.0), ("crossover", 4.0)])
+def test_the_hand_meets_the_ball_at_the_top_of_each_bounce(default, preset, gap_cm):
+    """Without a style the physical ball still comes back to the hand at every bounce: closer than
+    the network's own ball did (3.5 and 5.0 cm at the tops before the fixes), no turn in mid-air,
+    not through the legs."""
+    bundle, skeleton = default
+    _, _, m = synthesised(bundle, skeleton, preset)
+    assert m["apexes"] >= 6
+    assert m["apex_gap_cm"] < gap_cm
+    assert m["midair_reversals"] == 0
+    assert m["ball_in_leg_pct"] < 2.0
