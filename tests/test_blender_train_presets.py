@@ -45,11 +45,10 @@ def test_presets_fill_the_settings_and_the_panel_shows_the_estimate(tmp_path, cm
     quick = PRESETS["quick"]
     assert (settings.epochs, settings.control_epochs, settings.experts, settings.hidden, settings.float16) == \
         (quick["epochs"], quick["control_epochs"], quick["experts"], quick["hidden"][0], True)
-    settings.threads = 2
     seconds, rows = train_ops.estimate(scene)
     clips_s = sum(entry.duration for entry in scene.courtside.clips)
     assert rows == rows_for(clips_s) and 1000 < rows < 1300  # 06_02 + 06_06: 9.4 s of mocap x 120 rows a second
-    assert seconds == pytest.approx(estimate_seconds(dict(quick), rows, threads=2))
+    assert seconds == pytest.approx(estimate_seconds(dict(quick), rows))
     record = draw(network_panels.COURTSIDE_PT_network_training)
     assert "preset" in record["props"]
     assert f"Estimated time: {describe_estimate(seconds)} ({rows} frames, CPU)" in record["labels"]

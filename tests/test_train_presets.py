@@ -19,8 +19,8 @@ def parse(*argv) -> TrainConfig:
 
 def test_a_preset_gives_its_settings_and_flags_override_them(tmp_path):
     quick = parse("--preset", "quick")
-    assert (quick.experts, quick.hidden, quick.gating_hidden, quick.epochs, quick.control_epochs, quick.float16) == \
-        (4, (128, 128), (64, 64), 10, 3, True)
+    assert (quick.experts, quick.hidden, quick.gating_hidden, quick.epochs, quick.control_epochs, quick.float16,
+            quick.threads) == (4, (128, 128), (64, 64), 10, 3, True, 1)
     assert parse("--preset", "default").hidden == (256, 256) and parse("--preset", "default").epochs == 30
     full = parse("--preset", "full")
     reference = TrainConfig(dataset="d.npz")
@@ -39,10 +39,9 @@ def test_a_preset_gives_its_settings_and_flags_override_them(tmp_path):
 def test_the_estimate_orders_the_presets_and_quick_fits_ten_minutes_on_the_cmu_clips():
     rows = rows_for(114.0)  # the 16 CMU clips: 114 s of mocap -> ~13,700 rows
     assert 13_000 < rows < 14_500
-    times = {name: estimate_seconds(values, rows, threads=2) for name, values in PRESETS.items()}
+    times = {name: estimate_seconds(values, rows) for name, values in PRESETS.items()}
     assert times["quick"] < times["default"] < times["full"]
     assert times["quick"] < 600
-    assert estimate_seconds(PRESETS["quick"], rows, threads=1) > times["quick"]
     assert estimate_seconds(PRESETS["quick"], 2 * rows) > 1.9 * estimate_seconds(PRESETS["quick"], rows,
                                                                                   build_dataset=False)
     assert describe_estimate(45) == "about 45 s" and describe_estimate(600) == "about 10 min"

@@ -60,7 +60,8 @@ def library_clips(scene) -> tuple[list[str], list[str]]:
 
 def estimate(scene) -> tuple[float, int]:
     """(seconds, dataset rows) a run with the scene's training settings is expected to take on its
-    BVH clips (`core.train_presets.estimate_seconds`: calibrated on 2 CPU cores; a guide only)."""
+    BVH clips (`core.train_presets.estimate_seconds`: one CPU thread, calibrated on this project's
+    2-core machine; a guide only)."""
     settings = scene.courtside.training
     seconds = sum(float(entry.duration) for entry in scene.courtside.clips
                   if entry.filepath and entry.filepath.lower().endswith(".bvh"))
@@ -68,8 +69,7 @@ def estimate(scene) -> tuple[float, int]:
     values = dict(PRESETS.get(settings.preset.lower(), {}))
     values.update(epochs=settings.epochs, control_epochs=settings.control_epochs, experts=settings.experts,
                   hidden=(settings.hidden, settings.hidden))
-    threads = settings.threads or (os.cpu_count() or 1)
-    return estimate_seconds(values, rows, threads=threads), rows
+    return estimate_seconds(values, rows), rows
 
 
 def run_name(scene_name: str, paths) -> str:
