@@ -219,25 +219,38 @@ def test_foot_soles_from_the_rest_pose(default):
         np.testing.assert_allclose(points[side, 0, :2], rest[ankle, :2])  # the heel under the ankle
 
 
-def test_a_planted_foot_lowest_point_is_on_its_floor(default):
-    """Fully planted, the foot's lowest sole point is on the floor, unless the leg is stretched
-    straight (the network stands the hips too high for that foot: then it is as low as the leg
-    reaches); never below the floor."""
+@pytest.mark.parametrize("hip_drop", [0.0, 0.06])
+def test_a_planted_foot_lowest_point_is_on_its_floor(default, hip_drop):
+    """Fully planted, the foot's lowest sole point is on the floor, unless the leg is stretched to
+    `max_leg_extension` (the network stands the hips too high for that foot: then it is as low as
+    the leg reaches, never higher than the network has it); never below the floor. Letting the hips
+    down (`max_hip_drop_m`) plants the feet on average less than half as high as the network has
+    them. The IK does not feed back into the network, so a run without it is the same motion."""
     bundle, skeleton = default
-    c = Controller(bundle, skeleton, positions=[[0.0, 0.0, 0.0]])
-    soles, planted = foot_soles(c.rig), 0
+    c = Controller(bundle, skeleton, positions=[[0.0, 0.0, 0.0]],
+                   settings=ControllerSettings(max_hip_drop_m=hip_drop))
+    raw = Controller(bundle, skeleton, positions=[[0.0, 0.0, 0.0]], settings=ControllerSettings(foot_ik=False))
+    soles, on_floor, planted, own = foot_soles(c.rig), 0, [], []
     upper, _, ankle = c.rig.leg_chains.T
     for f in range(150):
-        c.step(FRAME_S, {"move_x": 0.7 if f > 20 else 0.0})
+        controls = {"move_x": 0.7 if f > 20 else 0.0}
+        c.step(FRAME_S, controls)
+        raw.step(FRAME_S, controls)
         st = c.state
         lowest = soles.lowest(st.g_rot, st.g_pos)[0]
         assert (lowest >= c.settings.floor - 1e-6).all()  # never below the floor
         reach = np.linalg.norm(st.g_pos[0, ankle] - st.g_pos[0, upper], axis=-1)
         stretched = reach > c.settings.max_leg_extension * c.rig.leg_lengths - 1e-4
-        full = (st.lock_weight[0] >= 1.0) & (st.plant_weight[0] >= 1.0) & ~stretched
-        np.testing.assert_allclose(lowest[full], c.settings.floor, atol=1e-4)
-        planted += int(full.sum())
-    assert planted > 50
+        full = (st.lock_weight[0] >= 1.0) & (st.plant_weight[0] >= 1.0)
+        np.testing.assert_allclose(lowest[full & ~stretched], c.settings.floor, atol=1e-4)
+        on_floor += int((full & ~stretched).sum())
+        network = soles.lowest(raw.state.g_rot, raw.state.g_pos)[0]
+        assert (lowest[full & ~stretched] <= network[full & ~stretched] + 1e-6).all()  # never lifted
+        planted.append(lowest[full])
+        own.append(network[full])
+    planted, own = np.concatenate(planted), np.concatenate(own)
+    assert on_floor >= 10 and len(planted) > 100
+    assert planted.mean() < (0.5 if hip_drop else 0.9) * own.mean()
 
 
 # -- the forward dribble and the crossover still read as basketball ---------------------------------------------

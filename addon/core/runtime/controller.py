@@ -203,6 +203,7 @@ class Controller:
         self.state.locked[:] = False
         self.state.lock_weight[:] = 0.0
         self.state.plant_weight[:] = 0.0
+        self.state.hip_drop[:] = 0.0
         self.frame = 0
         self._start_state = self._capture()
         if not np.isfinite(self._start_state[0]).all():

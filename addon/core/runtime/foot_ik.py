@@ -15,6 +15,9 @@ from ..features import FRAME_S
 from .vectors import clip, cross, length, matrix, smoothstep
 
 
+NO_HIP_NEED = -1e3  # state.hip_need with no foot planted
+
+
 def _unit(v: np.ndarray, eps: float = 1e-12) -> np.ndarray:
     return v / np.maximum(length(v, True), eps)
 
@@ -185,6 +188,7 @@ def lock_feet(st, rig, s, g_rot, g_pos, toes) -> bool:
         target[..., 2] += lift
         moving |= lift > 0
     active = moving & np.any(np.abs(target - toe) > 1e-6, axis=-1)
+    st.hip_need = np.full(len(g_rot), NO_HIP_NEED)
     if not active.any():
         st.lock_pos[:, sides] = lock_pos
         return False
@@ -197,6 +201,9 @@ def lock_feet(st, rig, s, g_rot, g_pos, toes) -> bool:
     d = goal - hip_pos
     flat2 = d[..., 0] ** 2 + d[..., 1] ** 2
     lowest_reach = hip_pos[..., 2] - np.sqrt(np.maximum(limit ** 2 - flat2, 0.0))
+    # How much lower the hips would have to be for the planted feet (`pose` lowers them next frame).
+    planting = smoothstep(np.minimum(plant, w)) * grow
+    st.hip_need = np.where(planting > 0, (lowest_reach - goal[..., 2]) * planting, NO_HIP_NEED).max(axis=-1)
     goal[..., 2] = np.maximum(goal[..., 2], np.minimum(lowest_reach, ankle[..., 2]))
     d = goal - hip_pos
     reach = np.sqrt(np.add.reduce(d * d, axis=-1))

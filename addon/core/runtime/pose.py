@@ -11,7 +11,7 @@ import numpy as np
 from .. import quat
 from ..features import FRAME_S
 from .encode import POSTURE
-from .foot_ik import lock_feet
+from .foot_ik import NO_HIP_NEED, lock_feet
 from .rig import HAND_OFFSET, Rig
 from .steal import reach_for_ball
 from .foot_ik import apply_two_bone, two_bone_ik
@@ -45,6 +45,8 @@ def pose(state, rig: Rig, settings) -> None:
         root[:] = st.posture[:, rig.root_in_posture, POSTURE.position]
     else:
         root[:] = st.root_pos + rig.skeleton.offsets[rig.root_joint]
+    if settings.foot_ik:  # the hips lowered as far as the planted feet needed last frame
+        root[:, 2] -= lower_hips(st, settings)
     g_pos = positions(rig, g_rot, root)
     if settings.foot_ik and lock_feet(st, rig, settings, g_rot, g_pos, foot_ends(rig, g_rot, g_pos)):
         g_pos = positions(rig, g_rot, root)
@@ -53,6 +55,17 @@ def pose(state, rig: Rig, settings) -> None:
     st.local_rot = locals_from_world(rig, g_rot)
     st.root_translation = root
     st.g_rot, st.g_pos = g_rot, g_pos
+
+
+def lower_hips(st, settings) -> np.ndarray:
+    """(N,) how far the hips go down this frame: towards the drop the planted feet needed last frame
+    to reach the floor (`state.hip_need`, from `foot_ik.lock_feet`; none planted: back to 0), at most
+    `max_hip_drop_m`, moving at most `hip_drop_speed`."""
+    need = st.hip_need
+    goal = np.where(need <= NO_HIP_NEED, 0.0, clip(st.hip_drop + need, 0.0, settings.max_hip_drop_m))
+    step = settings.hip_drop_speed * FRAME_S
+    st.hip_drop = st.hip_drop + clip(goal - st.hip_drop, -step, step)
+    return st.hip_drop
 
 
 def positions(rig: Rig, g_rot, root):
@@ -93,8 +106,9 @@ def palms(rig: Rig, g_rot, g_pos) -> np.ndarray:
 
 def hands_to_ball(state, rig: Rig, settings) -> bool:
     """The hands holding the ball (`state.hand_grip`, set by the ball stage) are guided onto its
-    surface by the arm's two-bone IK, by their grip (followed at most over `hand_ik_blend_s`, so an
-    arm never snaps; the hand keeps its world rotation), so a hand that moves the ball touches it.
+    surface by the arm's two-bone IK, by their grip (followed at most over `hand_ik_blend_s`, and by
+    at most `hand_ik_max_m`, so an arm never snaps or lunges; the hand keeps its world rotation), so
+    a hand that moves the ball touches it.
     Returns whether an arm changed (state's pose updated)."""
     st = state
     rise = FRAME_S / max(settings.hand_ik_blend_s, 1e-6)
@@ -116,7 +130,10 @@ def hands_to_ball(state, rig: Rig, settings) -> bool:
         gap = np.linalg.norm(to_ball, axis=-1, keepdims=True)
         surface = st.ball_pos - settings.ball_radius * to_ball / np.maximum(gap, 1e-9)
         wrist = g_pos[:, hand]
-        goal = wrist + (surface - palm[:, side]) * w[:, None]
+        move = surface - palm[:, side]
+        size = np.linalg.norm(move, axis=-1, keepdims=True)
+        move = move * np.minimum(1.0, settings.hand_ik_max_m / np.maximum(size, 1e-9))  # a nudge, not a lunge
+        goal = wrist + move * w[:, None]
         elbow, swing = two_bone_ik(g_pos[:, upper], g_pos[:, middle], wrist, goal, left)
         rows = (w > 0)[:, None]
         apply_two_bone(g_rot, upper, middle, np.where(rows, elbow, quat.identity()),

@@ -39,6 +39,9 @@ class ControllerSettings:
     plant_release_s: float = 0.15  # ... and letting go lifts it back to the network's height over this
     lock_lift_m: float = 0.05
     lock_hold_s: float = 0.4
+    # A planted foot the leg cannot reach down to lowers the hips, by up to max_hip_drop_m, at most this fast.
+    max_hip_drop_m: float = 0.0  # off by default: it planted the feet but raised skating and mean jerk (docs/evaluation.md)
+    hip_drop_speed: float = 0.1
     max_leg_extension: float = 0.975  # of the leg's length (the network's own legs: 99 % below 0.975)
     # A lock never holds the toe farther than this (on the floor) from where the network puts it: a
     # contact predicted on for too long otherwise drags a leg far behind a moving body.
@@ -63,6 +66,7 @@ class ControllerSettings:
     hand_hold_m: float = 0.04
     hand_reach_m: float = 0.55
     grip_blend_s: float = 0.12
+    hand_ik_max_m: float = 0.1  # ... and moves the palm at most this far (the ball comes the rest of the way)
     hand_ik_blend_s: float = 0.2  # the arm IK onto a held ball follows the grip at most this fast (0 to 1)
     free_ball_physics: bool = True  # False: a controlled ball follows the network wherever the hands are
     # A dribbling push is as fast as the bounce back up to the hand needs, and aimed clear of the legs;

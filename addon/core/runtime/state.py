@@ -64,6 +64,8 @@ class CharacterState:
     locked: np.ndarray  # (N, 2) a contact holds the lock
     unlocked_s: np.ndarray  # (N, 2) seconds since it let go
     plant_weight: np.ndarray  # (N, 2) how far a locked foot is brought down onto the floor, 0..1
+    hip_need: np.ndarray  # (N,) how much lower the hips had to be for the planted feet (-1e3: none planted)
+    hip_drop: np.ndarray  # (N,) how far the hips are lowered for them
     # the posed result
     root_translation: np.ndarray  # (N, 3) the root joint's translation
     g_rot: np.ndarray  # (N, J, 4) world rotations
@@ -85,7 +87,7 @@ class CharacterState:
             ball_pos=zeros((n, 3)), ball_vel=zeros((n, 3)), since_release=np.full(n, NEVER_S), shoot_time=zeros(n),
             hand_weight=zeros(n), hand_grip=zeros((n, 2)), hand_reach=zeros((n, 2)), dribble_top=zeros(n), dribble_spot=zeros((n, 2)),
             contacts=zeros((n, contacts)), actions=zeros((n, labels)), lock_pos=zeros((n, 2, 3)),
-            lock_weight=zeros((n, 2)), locked=zeros((n, 2), dtype=bool), unlocked_s=zeros((n, 2)), plant_weight=zeros((n, 2)),
+            lock_weight=zeros((n, 2)), locked=zeros((n, 2), dtype=bool), unlocked_s=zeros((n, 2)), plant_weight=zeros((n, 2)), hip_need=np.full(n, -1e3), hip_drop=zeros(n),
             root_translation=zeros((n, 3)), g_rot=np.broadcast_to(quat.identity(), (n, joints, 4)).copy(),
             g_pos=zeros((n, joints, 3)))
 
