@@ -84,8 +84,6 @@ def test_a_ball_released_mid_air_with_no_hand_near_follows_a_parabola_and_bounce
         assert gap > s.hand_reach_m  # no hand anywhere near: nothing but physics moves it
         z.append(r.ball[2])
         vz.append(c.state.ball_vel[0, 2])
-        if free_flight and vz[-1] < 0 and vz[-2] >= 0 or vz[-1] > vz[-2]:
-            pass
         if free_flight and r.ball[2] > s.ball_radius + 0.3:
             # the discrete parabola: v -= g dt, then p += v dt, every frame from the release
             expected = start + n * FRAME_S * v0 - s.gravity * FRAME_S ** 2 * n * (n + 1) / 2 * np.array([0, 0, 1])

@@ -7,8 +7,9 @@ network's 13 keys), the past second of ball, contacts and phases, the phases of 
 stages in order, for all characters at once:
 
   controls (`channels`) -> heading and spin (`trajectory`, `spin`) -> target trajectory
-  (`trajectory`) -> encode (`encode`) -> style noise -> network (`network`) -> decode (`decode`)
-  -> pose (`pose`, with `foot_ik` and the steal's arm IK in `steal`) -> ball (`ball_physics`)
+  (`trajectory`) -> encode (`encode`) -> style noise (bounded, `styles`) -> network (`network`)
+  -> decode (`decode`) -> pose (`pose`, with `foot_ik` and the steal's arm IK in `steal`) -> ball
+  (`ball_physics`: physics unless a hand holds it) -> the holding hands onto the ball (`pose`)
 
 and returns one `StepResult` per character (Clip conventions: Blender axes, metres, w x y z).
 See docs/runtime.md for the conventions, the settings and the measured numbers.
