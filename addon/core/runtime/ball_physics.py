@@ -45,6 +45,7 @@ ROLL_SPEED = 0.5  # m/s: a bounce slower than this stops bouncing; the ball roll
 ROLLING_RESISTANCE = 0.8  # 1/s: the share of a rolling ball's speed lost per second
 FALLBACK_SHOT_SPEED = 7.0  # m/s, when no arc reaches the rim from the release point
 STEAL_TAKES = 0.5  # steal weight from which a stealing palm can take the ball
+BODY_PASSES = 3  # rounds of pushing the ball out of the legs, the torso and the floor
 TRAJ_POSITION, TRAJ_DIRECTION, TRAJ_PIVOT = CONTROL.position, CONTROL.direction, CONTROL.xy("pivot")
 PIVOT_KNOWN = 0.3  # a predicted dribble pivot (a unit direction, smoothed) at least this long has a direction
 DRIBBLE_MIN_REACH_M = 0.25  # a dribble comes up at least this far out from the root
@@ -99,9 +100,10 @@ def step_ball(st, rig, s, ball_out, facing, shoot, shared: SharedBall | None) ->
             a[1:] = a[0]
         st.ball_free[:] = shared.owner is None
     st.ball_pos[:, 2] = np.maximum(st.ball_pos[:, 2], s.floor + s.ball_radius)
-    push_out_of_legs(st, rig, s, shared is not None)
-    push_out_of_torso(st, rig, s, shared is not None)
-    st.ball_pos[:, 2] = np.maximum(st.ball_pos[:, 2], s.floor + s.ball_radius)
+    for _ in range(BODY_PASSES):  # (out of one capsule can be into the next: a few passes)
+        push_out_of_legs(st, rig, s, shared is not None)
+        push_out_of_torso(st, rig, s, shared is not None)
+        st.ball_pos[:, 2] = np.maximum(st.ball_pos[:, 2], s.floor + s.ball_radius)
     st.ball_hist[:, :PAST] = st.ball_hist[:, 1:]
     st.ball_hist[:, PAST] = st.ball_pos
     st.ball_vel_hist[:, :PAST] = st.ball_vel_hist[:, 1:]
