@@ -125,7 +125,9 @@ def test_all_takes_of_mixed_rates_export_at_one_rate_and_play_like_blender(tmp_p
 
     assert out["scene_export"] == ["FINISHED"] and out["scene_rate"] == 120.0
     assert out["scene_frames"] == {"06_02": clip_frames, "dribble_forward": 59 * 4 + 1}
-    assert out["synthesis_vs_blender"] < 1e-4, out  # slerp here, Blender's linear quaternion keys there (4 um)
+    # slerp here, Blender's linear quaternion keys there: 4 um on the network's own motion, 0.19 mm since
+    # the runtime's hand IK turns the arms faster between 30 Hz keys (the gap grows with the turn per key)
+    assert out["synthesis_vs_blender"] < 5e-4, out
     assert out["clip_vs_blender_120"] < 1e-4, out
     assert "resampled dribble_forward from 30 to 120 fps" in run.stdout + run.stderr
 
