@@ -32,7 +32,8 @@ sys.path.insert(0, str(REPO))
 
 from addon.core.ball import BALL_RADIUS_M  # noqa: E402
 from addon.core.ballsolve import solve_ball  # noqa: E402
-from addon.core.contacts import ContactSettings, ball_contacts, body_points_from_positions  # noqa: E402
+from addon.core.contacts import (ContactSettings, body_points_from_positions, flagged_hands,  # noqa: E402
+                                 known_ball_contacts)
 from addon.core.labels import LABELS, auto_labels  # noqa: E402
 
 BALLPLAY = REPO.parent / "shared" / "data" / "ballplay"
@@ -42,7 +43,6 @@ TOLERANCE_FRAMES = 2  # at 60 fps
 BOUNCE_MATCH_S = 0.1
 FLIGHT_WINDOW_S = 0.5
 TRUE_BOUNCE_GAP_M = 0.05  # the tracked ball's low point within this of the floor is a bounce
-TRUE_HAND_REACH_M = 0.1  # a flagged contact belongs to a hand whose palm is this close to the ball surface
 
 
 def group_of(path: Path) -> str:
@@ -124,12 +124,7 @@ def true_bounces(c: ClipData, points) -> np.ndarray:
 
 
 def true_hand_contacts(c: ClipData, points) -> np.ndarray:
-    gap = np.linalg.norm(points.palms - c.ball[:, None], axis=-1) - BALL_RADIUS_M
-    hands = c.contact[:, None] & (gap < TRUE_HAND_REACH_M)
-    nearest = np.argmin(gap, axis=1)
-    lone = c.contact & ~hands.any(axis=1)  # flagged but no palm close: the nearer hand
-    hands[lone, nearest[lone]] = True
-    return hands
+    return flagged_hands(points, c.ball, c.contact)
 
 
 @dataclass
@@ -162,8 +157,7 @@ def evaluate(c: ClipData) -> ClipResult:
     solved = ~np.isnan(sol.positions).any(axis=1)
     errors = np.linalg.norm(sol.positions[solved] - c.ball[solved], axis=1)
     # contacts from our ball, the way core.analysis computes them
-    filled = np.where(solved[:, None], sol.positions, 1e6)
-    ours_hands = ball_contacts(points, filled, ContactSettings())[:, :2] & solved[:, None] & ~sol.resting[:, None]
+    ours_hands = known_ball_contacts(points, sol.positions, ContactSettings(), sol.resting)[:, :2]
     ours = ours_hands.any(axis=1)
     truth = c.contact
     tp_p = int(np.sum(ours & near(truth, TOLERANCE_FRAMES)))

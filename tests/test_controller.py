@@ -638,9 +638,9 @@ def test_shared_ball_a_defender_steals_it_with_hand_ik(default):
     assert (owners[:15] == 0).all()  # A dribbles
     taken = np.flatnonzero(owners == 1)
     assert len(taken), "B never got the ball"
-    seconds = (taken[0] - 15 + 1) / 30
-    print(f"steal at 0.8 m: B owns the ball {seconds:.2f} s after pressing steal")
-    assert seconds <= 1.0
+    steal_frames = taken[0] - 15 + 1  # simulated 30 Hz frames, not wall-clock time
+    print(f"steal at 0.8 m: B owns the ball {steal_frames / 30:.2f} s after pressing steal")
+    assert steal_frames <= 30
     assert (owners[taken[0]:] == 1).all()  # B keeps it (A cannot take it back: it does not steal)
     assert clear.min() > -1e-6  # never below the floor, never inside a torso
     assert np.abs(np.diff(balls, axis=0)).max() < 0.5  # no jump when it changes hands

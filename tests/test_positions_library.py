@@ -9,7 +9,8 @@ from addon.core.ball import BALL_RADIUS_M
 from addon.core.contacts import body_points
 from addon.core.errors import CourtsideError
 from addon.core.library import load_clip
-from training.positions_library import HAND_REACH_M, convert, flagged_hands
+from addon.core.contacts import FLAG_HAND_REACH_M as HAND_REACH_M, flagged_hands
+from training.positions_library import convert
 
 SHARED = Path(__file__).resolve().parents[2] / "shared" / "data"
 SHOT = "shot_style1__005_014pickle_shot_001.npz"

@@ -25,28 +25,13 @@ from pathlib import Path
 
 import numpy as np
 
-from addon.core.ball import BALL_RADIUS_M
-from addon.core.contacts import CONTACT_BONES, ContactSettings, ball_contacts, body_points, foot_contacts
+from addon.core.contacts import CONTACT_BONES, ContactSettings, body_points, flagged_hands, foot_contacts, known_ball_contacts
 from addon.core.errors import CourtsideError
 from addon.core.library import load_clip
 from addon.core.names import safe_component
 from addon.core.positions import POSITION_EXTENSIONS
 from addon.core.retarget import retarget
 from addon.core.take import Take
-
-HAND_REACH_M = 0.1  # a flagged contact belongs to a hand whose palm is this close to the ball surface
-
-
-def flagged_hands(points, ball: np.ndarray, flag: np.ndarray) -> np.ndarray:
-    """(F, 2) bool: the source's hand-ball flag given to the hands whose palms are near the ball (the
-    nearer one where neither is within HAND_REACH_M)."""
-    gap = np.linalg.norm(points.palms - ball[:, None], axis=-1) - BALL_RADIUS_M
-    gap = np.where(np.isfinite(gap), gap, np.inf)
-    hands = flag[:, None] & (gap < HAND_REACH_M)
-    lone = flag & ~hands.any(axis=1)
-    hands[lone, np.argmin(gap[lone], axis=1)] = True
-    return hands
-
 
 def positions_take(path: Path) -> Take:
     """A positions file as a take with its ball and the contacts the retarget's IK follows."""
@@ -60,8 +45,7 @@ def positions_take(path: Path) -> Take:
         if flag is not None:
             contacts[:, 2:4] = flagged_hands(points, clip.ball, flag & known)
         else:
-            filled = np.where(known[:, None], clip.ball, 1e6)
-            contacts[:, 2:4] = ball_contacts(points, filled, ContactSettings())[:, :2] & known[:, None]
+            contacts[:, 2:4] = known_ball_contacts(points, clip.ball, ContactSettings())[:, :2]
     return Take(name=clip.name, skeleton=clip.skeleton, rotations=clip.rotations, translations=clip.translations,
                 fps=clip.fps, ball=clip.ball, contacts=contacts).validate()
 

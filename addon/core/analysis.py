@@ -13,7 +13,7 @@ import numpy as np
 from .ballsolve import BallSettings, BallSolution, solve_ball
 from .clip import Clip
 from .contacts import (CONTACT_BONES, BodyPoints, ContactSettings, apply_overrides, ball_contacts, body_points,
-                       check_length, foot_contacts, intervals)
+                       check_length, foot_contacts, intervals, known_ball_contacts)
 from .errors import CourtsideError
 from .labels import LABELS, Segment, auto_labels, parse_segments, segments_from_values, values_from_segments
 from .phases import PhaseResult, fit_local_phases, min_frames
@@ -90,11 +90,8 @@ def analyze_clip(clip: Clip, sidecar: dict | None = None, contact_settings: Cont
     if ball is not None:
         if solution is None and np.isnan(ball).any():
             contacts[:, 2:] = ball_contacts(points, ball, contact_settings, clip.source)  # raises, naming frames
-        known = ~np.isnan(ball).any(axis=-1)
-        filled = np.where(known[:, None], ball, 1e6)  # unknown ball: far away, no contact
-        contacts[:, 2:] = ball_contacts(points, filled, contact_settings, clip.source) & known[:, None]
-        if solution is not None:  # a resting ball is not in a hand until it is lifted (the grip)
-            contacts[:, 2:4] &= ~solution.resting[:, None]
+        contacts[:, 2:] = known_ball_contacts(points, ball, contact_settings,
+                                              None if solution is None else solution.resting, clip.source)
     contacts = apply_overrides(contacts, stored.get("overrides", []), clip.source)
     report("labels")
     under = points.root if ball is None else np.where(np.isnan(ball), points.root, ball)

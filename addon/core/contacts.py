@@ -356,6 +356,31 @@ def ball_contacts(points: BodyPoints, ball: np.ndarray, settings: ContactSetting
     return np.concatenate([hands, floor[:, None]], axis=1)
 
 
+FLAG_HAND_REACH_M = 0.1  # a flagged contact belongs to a hand whose palm is this close to the ball surface
+
+
+def flagged_hands(points: BodyPoints, ball: np.ndarray, flag: np.ndarray, radius: float = BALL_RADIUS_M) -> np.ndarray:
+    """(F, 2) bool: a source's one hand-ball contact flag given to the hands whose palms are within
+    FLAG_HAND_REACH_M of the ball's surface (the nearer one where neither is)."""
+    gap = np.linalg.norm(points.palms - ball[:, None], axis=-1) - radius
+    gap = np.where(np.isfinite(gap), gap, np.inf)
+    hands = flag[:, None] & (gap < FLAG_HAND_REACH_M)
+    lone = flag & ~hands.any(axis=1)
+    hands[lone, np.argmin(gap[lone], axis=1)] = True
+    return hands
+
+
+def known_ball_contacts(points: BodyPoints, ball: np.ndarray, settings: ContactSettings, resting=None,
+                        source="") -> np.ndarray:
+    """`ball_contacts` of a track with unknown (NaN) frames: no contact there; a resting ball
+    (`resting`, (F,) bool, from the solver) is in no hand until it is lifted."""
+    known = ~np.isnan(ball).any(axis=-1)
+    out = ball_contacts(points, np.where(known[:, None], ball, 1e6), settings, source) & known[:, None]
+    if resting is not None:
+        out[:, :2] &= ~resting[:, None]
+    return out
+
+
 def _first_run(mask: np.ndarray) -> tuple[int, int]:
     start = int(np.argmax(mask))
     rest = mask[start:]
