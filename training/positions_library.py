@@ -25,29 +25,17 @@ from pathlib import Path
 
 import numpy as np
 
-from addon.core.contacts import CONTACT_BONES, ContactSettings, body_points, flagged_hands, foot_contacts, known_ball_contacts
 from addon.core.errors import CourtsideError
 from addon.core.library import load_clip
 from addon.core.names import safe_component
 from addon.core.positions import POSITION_EXTENSIONS
 from addon.core.retarget import retarget
-from addon.core.take import Take
+from addon.core.take import Take, measured_take
 
 def positions_take(path: Path) -> Take:
     """A positions file as a take with its ball and the contacts the retarget's IK follows."""
     clip = load_clip(path)
-    points = body_points(clip)
-    contacts = np.zeros((clip.frames, len(CONTACT_BONES)))
-    contacts[:, :2] = foot_contacts(points, clip.fps)
-    if clip.ball is not None:
-        known = np.isfinite(clip.ball).all(axis=1)
-        flag = _contact_flag(path, clip.frames)
-        if flag is not None:
-            contacts[:, 2:4] = flagged_hands(points, clip.ball, flag & known)
-        else:
-            contacts[:, 2:4] = known_ball_contacts(points, clip.ball, ContactSettings())[:, :2]
-    return Take(name=clip.name, skeleton=clip.skeleton, rotations=clip.rotations, translations=clip.translations,
-                fps=clip.fps, ball=clip.ball, contacts=contacts).validate()
+    return measured_take(clip, _contact_flag(path, clip.frames))
 
 
 def _contact_flag(path: Path, frames: int) -> np.ndarray | None:

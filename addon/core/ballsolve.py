@@ -51,7 +51,8 @@ RELEASE_SPEED_MAX = 12.0
 CATCH_REACH = 0.15  # m: a free ball coming back this close to the dribbling hand is caught
 FINGER_REACH_M = 0.1  # a pushed ball leaves the fingertips once this far ahead of the braking palm
 FLIGHT_COST_MAX = 2.0  # m/s: a flight whose end velocities miss the hands' by more is no flight
-W_RELEASE_XY, W_CATCH, W_LATE = 0.5, 0.5, 0.0
+# Flight cost: release vertical speed mismatch + these weights x horizontal release / catch mismatch.
+W_RELEASE_XY, W_CATCH = 0.5, 0.5
 MAX_DROPPED_PUSHES = 3  # unconfirmed first pushes dropped before the clip is solved as it comes
 CARRY_TEST_S = 0.1  # after a hold, the hand whose ball stays within CATCH_REACH this long carries it
 
@@ -215,7 +216,7 @@ class _Solver:
         v_xy = (targets[:, :2] - start_pos[:2]) / (t1 + self.s.bounce_grip * (T - t1))[:, None]
         hand_catch = target_vel_fn(cands)
         cost = (np.abs(vz0 - start_vel_hand[2]) + W_RELEASE_XY * np.linalg.norm(v_xy - start_vel_hand[:2], axis=-1)
-                + W_CATCH * np.abs(vz_catch - hand_catch[:, 2]) + W_LATE * T)
+                + W_CATCH * np.abs(vz_catch - hand_catch[:, 2]))
         cost = np.where(ok & (np.abs(vz0) <= RELEASE_SPEED_MAX), cost, np.inf)
         best = int(np.argmin(cost))
         if not np.isfinite(cost[best]):

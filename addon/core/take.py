@@ -14,7 +14,8 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from . import quat
-from .contacts import CONTACT_BONES
+from .contacts import (CONTACT_BONES, ContactSettings, body_points, flagged_hands, foot_contacts,
+                       known_ball_contacts)
 from .errors import CourtsideError
 from .labels import LABELS
 from .skeleton import Skeleton, forward_kinematics
@@ -85,6 +86,22 @@ class Take:
         return replace(self, rotations=self.rotations[index], translations=self.translations[index],
                        ball=pick(self.ball), contacts=pick(self.contacts), phases=pick(self.phases),
                        labels=pick(self.labels))
+
+
+def measured_take(clip, hand_flag: np.ndarray | None = None, settings: ContactSettings = ContactSettings()) -> "Take":
+    """A mocap Clip as a take (for retargeting): its ball (if any) and contacts measured on the motion:
+    feet from height and speed, hands and floor from the ball (none where it is unknown); with
+    `hand_flag`, (F,) bool from the source, the hands are that flag given to the palms near the ball."""
+    points = body_points(clip, settings)
+    contacts = np.zeros((clip.frames, len(CONTACT_BONES)))
+    contacts[:, :2] = foot_contacts(points, clip.fps, settings)
+    if clip.ball is not None:
+        contacts[:, 2:] = known_ball_contacts(points, clip.ball, settings, source=clip.source)
+        if hand_flag is not None:
+            known = np.isfinite(clip.ball).all(axis=1)
+            contacts[:, 2:4] = flagged_hands(points, clip.ball, hand_flag & known, settings.ball_radius)
+    return Take(name=clip.name, skeleton=clip.skeleton, rotations=clip.rotations, translations=clip.translations,
+                fps=clip.fps, ball=clip.ball, contacts=contacts).validate()
 
 
 @dataclass

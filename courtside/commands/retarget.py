@@ -21,13 +21,12 @@ import numpy as np
 from addon.core.atomic import write_atomic
 from addon.core.bvh import format_bvh, read_bvh
 from addon.core.clip import clip_from_bvh
-from addon.core.contacts import CONTACT_BONES, ContactSettings, ball_contacts, body_points, foot_contacts
 from addon.core.errors import CourtsideError
 from addon.core.library import load_clip, prepare_clip
 from addon.core.retarget import retarget, with_root_motion
 from addon.core.retarget_map import read_bone_map
 from addon.core.skeleton import Skeleton
-from addon.core.take import Take
+from addon.core.take import Take, measured_take
 
 from .synthesize import BALL_JOINT, _z_up_to_y_up, euler_zyx_degrees
 
@@ -155,15 +154,7 @@ def read_take(path: Path, variant: str | None = None) -> Take:
 
 def _bvh_take(path: Path) -> Take:
     """A BVH as a take: its ball joint (if any) is the ball, the contacts are measured on the motion."""
-    clip = load_clip(path)
-    settings = ContactSettings()
-    points = body_points(clip, settings)
-    contacts = np.zeros((clip.frames, len(CONTACT_BONES)))
-    contacts[:, :2] = foot_contacts(points, clip.fps, settings)
-    if clip.ball is not None and np.isfinite(clip.ball).all():
-        contacts[:, 2:] = ball_contacts(points, clip.ball, settings, path)
-    return Take(name=path.stem, skeleton=clip.skeleton, rotations=clip.rotations, translations=clip.translations,
-                fps=clip.fps, ball=clip.ball, contacts=contacts).validate()
+    return replace(measured_take(load_clip(path)), name=path.stem)
 
 
 def _usd_take(path: Path, variant: str | None) -> Take:
