@@ -67,6 +67,23 @@ def test_two_hand_hold_is_a_sphere_test():
     assert _Solver(body_points_from_positions(P, names, parents, 60.0), 60.0, BallSettings()).holds() == []
 
 
+def test_palms_passing_a_ball_between_them_hold_nothing():
+    """A rigid ball keeps two holding palms a constant distance apart. Palms that sweep through the
+    sphere test at 0.9 m/s (a crossover's low bounce) are no hold; the same sweep at 0.18 m/s is."""
+    from addon.core.ballsolve import HOLD_SPAN_RATE_MAX
+    for sweep_frames, is_hold in ((12, False), (60, True)):
+        span = np.full(120, 0.6)
+        span[30:30 + sweep_frames] = np.linspace(0.32, 0.14, sweep_frames)
+        P, names, parents = _two_hands(0.6, frames=120)
+        P[:, 3:6, 0] = (span / 2)[:, None]
+        P[:, 6:9, 0] = (-span / 2)[:, None]
+        points = body_points_from_positions(P, names, parents, 60.0)
+        rate = 0.18 / (sweep_frames / 60.0)
+        assert (rate > HOLD_SPAN_RATE_MAX) != is_hold
+        holds = _Solver(points, 60.0, BallSettings()).holds()
+        assert bool(holds) == is_hold, (sweep_frames, holds)
+
+
 @pytest.fixture(scope="module")
 def results():
     return [bench_ball.evaluate(c) for c in bench_ball.ballplay_clips()]
@@ -82,10 +99,11 @@ def test_every_ballplay_clip_is_solved_somewhere_and_none_refused(results):
 
 def test_dribbling_ball_error_and_bounces(results):
     s = bench_ball.summarise([r for r in results if r.group == "dribble"])
-    assert s.median <= 0.095 and s.p90 <= 0.29  # measured 0.093 / 0.281 (before bounce grip and pushes at frame 0: 0.097 / 0.335)
-    assert s.recall >= 0.85 and s.precision >= 0.90  # measured 0.86 / 0.95 (first pass 0.80 / 0.95)
+    # measured 0.080 / 0.185 (before rigid holds and the carrying hand's pushes: 0.093 / 0.281)
+    assert s.median <= 0.085 and s.p90 <= 0.20
+    assert s.recall >= 0.88 and s.precision >= 0.90  # measured 0.89 / 0.96 (first pass 0.80 / 0.95)
     found, real, matched = s.bounces
-    assert matched >= 14 and s.bounce_ms <= 20  # measured 14 of 17, 9 ms (before 13)
+    assert matched == real == 17 and s.bounce_ms <= 20  # measured 17 of 17, 9 ms (before 14)
 
 
 def test_dribble_releases_roll_off_the_fingertips(results):

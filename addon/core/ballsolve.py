@@ -37,6 +37,10 @@ HOLD_MARGIN = 0.06  # m: both palms within radius + this of one sphere centre ho
 HOLD_MIN_S = 0.1
 HOLD_FIT_STEPS = 5
 HOLD_GAP_S = 0.1  # palms parting for less than this keep the hold (marker noise, regrips)
+# A ball held between two palms is rigid: their distance stays about constant. Palms closing or
+# parting faster than this (median over the run) pass a ball between them, as under a crossover
+# dribble's low bounce, and hold nothing (ballplay: real holds 0.02-0.64 m/s, crossovers 0.74-2.05).
+HOLD_SPAN_RATE_MAX = 0.7
 RESTING_HEIGHT = 0.1  # m above a resting ball's centre: a possession that starts this low picked it up
 GRIP_SEARCH_S = 0.5  # ... or comes down that low within this long (palms closing above the ball)
 SHOT_HEIGHT = 1.4  # m above the floor: a hold that ends this high and rising is a shot
@@ -153,32 +157,39 @@ class _Solver:
         grip = debounce(grip, gap, 1)
         keep = debounce(keep | grip, gap, 1)
         runs = [r for r in intervals(keep) if grip[r[0]:r[1] + 1].any()]
-        return [[int(s + np.argmax(grip[s:e + 1])), e] for s, e in runs if (e - s + 1) >= HOLD_MIN_S * self.fps]
+        runs = [[int(s + np.argmax(grip[s:e + 1])), e] for s, e in runs]
+        span_rate = np.abs(np.gradient(np.linalg.norm(self.p.palms[:, 0] - self.p.palms[:, 1], axis=-1))) * self.fps
+        return [[s, e] for s, e in runs
+                if (e - s + 1) >= HOLD_MIN_S * self.fps and np.median(span_rate[s:e + 1]) <= HOLD_SPAN_RATE_MAX]
 
-    def dribble_releases(self, hold_mask: np.ndarray) -> list[tuple[int, int]]:
+    def dribble_releases(self, hold_mask: np.ndarray) -> list[tuple[int, int, bool]]:
+        """(push frame, hand, dominant) of each dribble push: the hand's downward speed peak.
+
+        `dominant`: the hand moves clearly more than the other (running pumps both arms alike, so a
+        push by a hand not known to have the ball needs it); a hand that carries the ball may push
+        without it, as in a crossover under the leg where both hands work."""
         vz = self.vel[..., 2]
         half = int(0.4 * self.fps)
         activity = np.sqrt(_smooth(vz ** 2, half / 2))  # (F, 2)
-        active = np.argmax(activity, axis=1)
         releases = []
         for hand in (0, 1):
             # A clip may start mid-push: its speed peak is then at frame 0.
             edge = [0] if len(vz) > 1 and vz[0, hand] < vz[1, hand] else []
             for f in [*edge, *_local_minima(vz[:, hand])]:
-                dominant = activity[f, hand] >= ACTIVITY_RATIO_MIN * activity[f, 1 - hand]
-                if (active[f] == hand and dominant and activity[f, hand] >= ACTIVITY_MIN
-                        and vz[f, hand] <= -RELEASE_SPEED_MIN
+                if (activity[f, hand] >= ACTIVITY_MIN and vz[f, hand] <= -RELEASE_SPEED_MIN
                         and self.height[f, hand] <= DRIBBLE_HEIGHT_MAX and not hold_mask[f]):
-                    releases.append((int(f), hand))
+                    dominant = activity[f, hand] >= ACTIVITY_RATIO_MIN * activity[f, 1 - hand]
+                    releases.append((int(f), hand, bool(dominant)))
         releases.sort()
         kept = []  # one push per stroke: of pushes closer than the shortest cycle keep the stronger
-        for f, hand in releases:
+        for f, hand, dominant in releases:
             if kept and f - kept[-1][0] < (FLIGHT_MIN_S + CONTACT_MIN_S) * self.fps:
-                if vz[f, hand] < vz[kept[-1][0], kept[-1][1]]:
-                    kept[-1] = (f, hand)
+                stronger = vz[f, hand] < vz[kept[-1][0], kept[-1][1]]
+                if (dominant, stronger) > (kept[-1][2], not stronger):  # a dominant push first, then the stronger
+                    kept[-1] = (f, hand, dominant)
                 continue
-            kept.append((f, hand))
-        return [(f, hand) for f, hand in kept if f not in self.dropped]
+            kept.append((f, hand, dominant))
+        return [k for k in kept if k[0] not in self.dropped]
 
     # ---- flights ----
     def solve_flight(self, release: int, start_pos, start_vel_hand, candidates, target_fn, target_vel_fn):
@@ -332,11 +343,14 @@ class _Solver:
 
     def keeper(self, end: int):
         """After a hold ends at `end`: the hand whose ball stays within CATCH_REACH of where the hold
-        left it for CARRY_TEST_S (a one-hand carry), or None."""
+        left it for CARRY_TEST_S (a one-hand carry; the least moving one of two), or None."""
         ahead = np.arange(end + 1, min(end + 1 + max(int(CARRY_TEST_S * self.fps), 1), self.frames))
         if len(ahead) == 0:
             return None
-        drift = np.linalg.norm(self.held[ahead] - self.pos[end], axis=-1).max(axis=0)
+        # How far each hand's ball moves away from where the hold left it, beyond where that hand
+        # already had it then (between two palms each one-hand centre is about a radius off).
+        drift = (np.linalg.norm(self.held[ahead] - self.pos[end], axis=-1).max(axis=0)
+                 - np.linalg.norm(self.held[end] - self.pos[end], axis=-1))
         hand = int(np.argmin(drift))
         return hand if drift[hand] <= CATCH_REACH else None
 
@@ -445,8 +459,8 @@ def _solve(sv: "_Solver", confirm: bool = True) -> BallSolution:
     hold_mask = np.zeros(F, dtype=bool)
     for s, e in hold_runs:
         hold_mask[s:e + 1] = True
-    # Possessions in time order: ("hand", start_hint, push frame, hand) or ("hold", start, end, None).
-    possessions = [("hand", None, f, h) for f, h in sv.dribble_releases(hold_mask)]
+    # Possessions in time order: ("hand", dominant, push frame, hand) or ("hold", start, end, None).
+    possessions = [("hand", dominant, f, h) for f, h, dominant in sv.dribble_releases(hold_mask)]
     possessions += [("hold", s, e, None) for s, e in hold_runs]
     possessions.sort(key=lambda p: p[2])
 
@@ -460,6 +474,8 @@ def _solve(sv: "_Solver", confirm: bool = True) -> BallSolution:
             continue  # after a hold the other hand carries the ball: this hand only lets go of it
         if prev is not None and end <= prev[1]:
             continue  # a push while the ball is still rolling off the last one
+        if kind == "hand" and not start_hint and not (prev is not None and prev[0] == "hold_end" and prev[4] == extra):
+            continue  # both hands move alike and this one is not known to have the ball: no push
         if kind == "hand":
             hand = extra
             target = lambda c, h=hand: sv.hand_ball(h, c)  # noqa: E731
