@@ -99,9 +99,9 @@ def test_every_ballplay_clip_is_solved_somewhere_and_none_refused(results):
 
 def test_dribbling_ball_error_and_bounces(results):
     s = bench_ball.summarise([r for r in results if r.group == "dribble"])
-    # measured 0.080 / 0.185 (before rigid holds and the carrying hand's pushes: 0.093 / 0.281)
+    # measured 0.080 / 0.165 (before rigid holds, the carrying hand's pushes, late final catches: 0.093 / 0.281)
     assert s.median <= 0.085 and s.p90 <= 0.20
-    assert s.recall >= 0.88 and s.precision >= 0.90  # measured 0.89 / 0.96 (first pass 0.80 / 0.95)
+    assert s.recall >= 0.90 and s.precision >= 0.90  # measured 0.93 / 0.96 (before 0.86 / 0.95)
     found, real, matched = s.bounces
     assert matched == real == 17 and s.bounce_ms <= 20  # measured 17 of 17, 9 ms (before 14)
 
@@ -117,6 +117,32 @@ def test_pick_ups_and_catches_hold_the_ball(results):
     for group in ("pick", "catch", "rebound"):
         s = bench_ball.summarise([r for r in results if r.group == group])
         assert s.recall >= 0.8 and s.median <= 0.05, group  # before: recall 0.07-0.23, median 0.56-1.32 m
+
+
+def test_no_catch_is_made_in_the_last_frames_of_a_clip():
+    """A catch needs the hand to keep the ball a while (CONTACT_MIN_S) inside the clip: run_3 ends
+    9 frames after the last bounce with the ball still in the air (the source flag agrees)."""
+    from addon.core.ballsolve import CONTACT_MIN_S
+    for clip in bench_ball.ballplay_clips(["run", "lrun", "back", "lleg", "turnhook"]):
+        sol = solve_ball(bench_ball.points_of(clip), clip.fps)
+        last = len(clip.ball) - max(int(CONTACT_MIN_S * clip.fps), 1)
+        assert all(f < last for f, kind, _ in sol.events if kind == "catch"), clip.name
+    clip = bench_ball.ballplay_clips(["run__013_018pickle_run_3"])[0]
+    sol = solve_ball(bench_ball.points_of(clip), clip.fps)
+    assert sol.holder[-1] == -1 and not clip.contact[-1]
+
+
+def test_the_last_dribble_is_caught_when_the_free_bounce_passes_the_hand():
+    """run2_3: the palm's release speed sends the free bounce 0.24 m past the hand that catches it
+    (source flag onset at frame 70); the catch is solved like a mid-clip one (before: free bounces
+    to the clip's end, 0.3-0.45 m off)."""
+    clip = bench_ball.ballplay_clips(["run__013_018pickle_run2_3"])[0]
+    sol = solve_ball(bench_ball.points_of(clip), clip.fps)
+    onsets, _ = bench_ball.edges(clip.contact)
+    catches = [f for f, kind, _ in sol.events if kind == "catch"]
+    assert abs(catches[-1] - onsets[-1]) <= 4
+    tail = np.arange(catches[-1], len(clip.ball))
+    assert np.linalg.norm(sol.positions[tail] - clip.ball[tail], axis=1).max() < 0.15
 
 
 def test_a_clip_starting_with_the_ball_in_the_air_is_not_forced_into_the_hand():

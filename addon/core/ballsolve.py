@@ -165,9 +165,9 @@ class _Solver:
     def dribble_releases(self, hold_mask: np.ndarray) -> list[tuple[int, int, bool]]:
         """(push frame, hand, dominant) of each dribble push: the hand's downward speed peak.
 
-        `dominant`: the hand moves clearly more than the other (running pumps both arms alike, so a
-        push by a hand not known to have the ball needs it); a hand that carries the ball may push
-        without it, as in a crossover under the leg where both hands work."""
+        A pushing hand moves more than the other. `dominant`: clearly more (running pumps both arms
+        alike, so a push by a hand not known to have the ball needs it); a hand that carries the ball
+        may push without it, as in a crossover under the leg where both hands work."""
         vz = self.vel[..., 2]
         half = int(0.4 * self.fps)
         activity = np.sqrt(_smooth(vz ** 2, half / 2))  # (F, 2)
@@ -176,7 +176,7 @@ class _Solver:
             # A clip may start mid-push: its speed peak is then at frame 0.
             edge = [0] if len(vz) > 1 and vz[0, hand] < vz[1, hand] else []
             for f in [*edge, *_local_minima(vz[:, hand])]:
-                if (activity[f, hand] >= ACTIVITY_MIN and vz[f, hand] <= -RELEASE_SPEED_MIN
+                if (activity[f, hand] >= max(ACTIVITY_MIN, activity[f, 1 - hand]) and vz[f, hand] <= -RELEASE_SPEED_MIN
                         and self.height[f, hand] <= DRIBBLE_HEIGHT_MAX and not hold_mask[f]):
                     dominant = activity[f, hand] >= ACTIVITY_RATIO_MIN * activity[f, 1 - hand]
                     releases.append((int(f), hand, bool(dominant)))
@@ -370,7 +370,8 @@ class _Solver:
         travel = np.where(rise > 0, t_hit + self.s.bounce_grip * rise, tau)
         ball = np.column_stack([start_pos[:2] + velocity[:2] * travel[:, None], floor_z + v_up * rise - g * rise ** 2 / 2])
         for hand in (dribbling, 1 - dribbling):
-            close = (rise > 0) & (np.linalg.norm(ball - self.hand_ball(hand, frames), axis=-1) < CATCH_REACH)
+            gap = np.linalg.norm(ball - self.hand_ball(hand, frames), axis=-1)
+            close = (rise > 0) & (gap < CATCH_REACH)
             if not close.any():
                 continue
             reach = int(frames[np.argmax(close)])
@@ -379,6 +380,17 @@ class _Solver:
                                       lambda c, h=hand: self.hand_ball(h, c), lambda c, h=hand: self.vel[c, h])
             if found is not None and found[5] <= FLIGHT_COST_MAX:
                 return hand, found
+        # The release speed is the palm's, slower than the ball on a running dribble, so the free
+        # bounce may pass a hand that does catch it: any one-bounce flight to the dribbling hand the
+        # hands' velocities agree with as well as a mid-clip catch's.
+        # A catch needs the hand to keep the ball a while inside the clip (CONTACT_MIN_S), as mid-clip.
+        rising = frames[(rise > 0) & (self.height[frames, dribbling] <= DRIBBLE_HEIGHT_MAX)
+                        & (frames < self.frames - max(int(CONTACT_MIN_S * self.fps), 1))]
+        if len(rising):
+            found = self.solve_flight(release, start_pos, velocity, rising[rising >= release + int(FLIGHT_MIN_S * self.fps)],
+                                      lambda c: self.hand_ball(dribbling, c), lambda c: self.vel[c, dribbling])
+            if found is not None and found[5] <= FLIGHT_COST_MAX:
+                return dribbling, found
         return None
 
     def throw(self, hands: tuple, lo: int, hi: int, track):
