@@ -29,10 +29,12 @@ def _points(cmu: Skeleton):
 
 
 def humanoid(names: dict, spine: int, neck: int, *, arm_down_deg: float = 0.0, scale: float = 1.0,
-             leg_scale: float = 1.0, root: str | None = None, twist: str | None = None) -> Skeleton:
+             leg_scale: float = 1.0, root: str | None = None, twist: str | None = None,
+             ankle_lift: float = 0.0) -> Skeleton:
     """A humanoid with the CMU skeleton's landmarks. `names`: hips, spine (a format with {i}),
     neck ({i}), head and per part a format with {side} ('L'/'R' style given by names['sides']).
-    Arms turned down by `arm_down_deg` about the forward axis (an A-pose); legs `leg_scale` as long."""
+    Arms turned down by `arm_down_deg` about the forward axis (an A-pose); legs `leg_scale` as long; the
+    ankles `ankle_lift` higher above the toes (a taller foot, the shin shorter), before `scale`."""
     at, tail = _points(cmu_skeleton())
     joints = []  # (name, parent, world rest position, tail or None)
     if root:
@@ -84,7 +86,7 @@ def humanoid(names: dict, spine: int, neck: int, *, arm_down_deg: float = 0.0, s
 
         joints.append((n["upper_leg"], names["hips"], hip, None))
         joints.append((n["lower_leg"], n["upper_leg"], leg(at[f"{cmu_side}Leg"]), None))
-        joints.append((n["foot"], n["lower_leg"], leg(at[f"{cmu_side}Foot"]), None))
+        joints.append((n["foot"], n["lower_leg"], leg(at[f"{cmu_side}Foot"]) + [0, 0, ankle_lift], None))
         joints.append((n["toe"], n["foot"], leg(at[f"{cmu_side}ToeBase"]), leg_scale * tail[f"{cmu_side}ToeBase"]))
     order = [j[0] for j in joints]
     parents = [order.index(p) if p else -1 for _, p, _, _ in joints]
@@ -130,6 +132,12 @@ def blender_rig() -> Skeleton:
 def biped_rig() -> Skeleton:
     """3ds Max Biped names, one spine bone and one neck bone (the source's chains collapse)."""
     return humanoid(BIPED, 1, 1, arm_down_deg=10.0)
+
+
+def tall_foot_rig() -> Skeleton:
+    """Blender names, the ankles 4 cm higher above the toes (6.7 cm above the sole, Rigify's metarig: 6.9; CMU:
+    2.7), so the same foot rotation puts the toe tip elsewhere relative to the ankle."""
+    return humanoid(BLENDER, 3, 2, ankle_lift=0.04)
 
 
 TARGETS = {"mixamo": mixamo_rig, "unreal": unreal_rig, "blender": blender_rig, "biped": biped_rig}

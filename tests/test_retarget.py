@@ -12,11 +12,12 @@ from addon.core.retarget import CONTACT_ON, retarget
 from addon.core.retarget_map import auto_map
 from addon.core.skeleton import Skeleton
 
-from retarget_rigs import MIXAMO, TARGETS, biped_rig, blender_rig, humanoid, rolled_rest, unreal_rig
+from retarget_rigs import MIXAMO, TARGETS, biped_rig, blender_rig, humanoid, rolled_rest, tall_foot_rig, unreal_rig
 
 LIMB_BONES = [(f"{side}_{a}", f"{side}_{b}") for side in ("left", "right")
               for a, b in (("upper_arm", "forearm"), ("forearm", "hand"), ("upper_leg", "lower_leg"),
                            ("lower_leg", "foot"), ("foot", "toe"))]
+FEET = np.array([a.endswith("_foot") for a, _ in LIMB_BONES])  # the feet keep their soles' turn, not direction
 
 
 @pytest.fixture(scope="module")
@@ -84,7 +85,11 @@ def test_a_pose_and_rolled_bones_give_the_source_directions(showcase):
     np.testing.assert_allclose(m_pos, out.take.world()[1], atol=1e-9)
     src = _directions(showcase.world()[1], _index_map(showcase.skeleton, out.source_map), LIMB_BONES)
     dst = _directions(m_pos, _index_map(target, out.target_map), LIMB_BONES)
-    assert _angle_deg(src, dst).max() < 1e-6
+    error = _angle_deg(src, dst)
+    assert error[:, ~FEET].max() < 1e-6
+    # The feet turn from their rest as the source's (their soles tilt as the source's): their bones point the
+    # source's way up to the difference of the rest feet, here the network skeleton's rounding of CMU's rest.
+    assert error[:, FEET].max() < 1e-3
 
 
 def _index_map(skeleton, bone_map):
@@ -105,7 +110,8 @@ def test_other_chain_counts_keep_limbs_head_and_chest(showcase, rig):
     still point the source's way, and the top of the spine turns as the source's top does."""
     target = rig()
     out = retarget(showcase, target, foot_ik=False, hand_ik=False)
-    assert _limb_error_deg(showcase, out).max() < 1e-6
+    error = _limb_error_deg(showcase, out)
+    assert error[:, ~FEET].max() < 1e-6 and error[:, FEET].max() < 1e-3
     w_src = showcase.world()[0]
     w_dst = out.take.world()[0]
     top_s = showcase.skeleton.index(out.source_map.chains["spine"][-1])
@@ -145,6 +151,94 @@ def test_planted_feet_and_held_ball_after_ik(showcase, name):
     one_hand = held.sum(axis=1) == 1
     on_palm = np.linalg.norm(ball - out.palms - out.ball_offsets, axis=-1)[held & one_hand[:, None]]
     assert on_palm.max() < 0.03
+
+
+def _toe_tips(take, bone_map):
+    rot, pos = take.world()
+    joints = [take.skeleton.index(bone_map.chains[f"{side}_toe"][0]) for side in ("left", "right")]
+    return np.stack([pos[:, j] + quat.rotate(rot[:, j], take.skeleton.tails[j]) for j in joints], axis=1)
+
+
+def _soles(take, bone_map):
+    """(F, 2, 3) heel, ball, toe tip (F, 2, 3, 3) of each foot: the heel under the ankle and the ball under the
+    toe joint at the rest pose's sole height (the lowest of ankle, toe joint and toe tip), turned with the bones."""
+    sk, (rot, pos) = take.skeleton, take.world()
+    rest = sk.rest_positions()
+    out = []
+    for side in ("left", "right"):
+        ankle, toe = (sk.index(bone_map.chains[f"{side}_{p}"][0]) for p in ("foot", "toe"))
+        sole = min(rest[ankle, 2], rest[toe, 2], rest[toe, 2] + sk.tails[toe, 2])
+        points = [(ankle, [0.0, 0.0, sole - rest[ankle, 2]]), (toe, [0.0, 0.0, sole - rest[toe, 2]]), (toe, sk.tails[toe])]
+        out.append(np.stack([pos[:, j] + quat.rotate(rot[:, j], np.broadcast_to(o, (take.frames, 3))) for j, o in points],
+                            axis=1))
+    return np.stack(out, axis=1)
+
+
+def test_a_taller_foot_keeps_its_sole_and_skates_no_more_than_the_source(showcase):
+    """Ankles 4 cm higher above the toes (Rigify's metarig's foot shape): the foot turns from its rest as the
+    source's does (its sole, flat at rest, as the source's, not its bone's direction); where the source's foot
+    is near the floor the toe tip is the source's, scaled, so it skates as the source (before: 0.30 against
+    0.13 m/s, the pins popping 3.8 cm at every contact and the heels 3 cm under the floor); no pops."""
+    from addon.core.runtime.metrics import foot_skating
+
+    target = tall_foot_rig()
+    out = retarget(showcase, target)
+    ratio = out.leg_ratio
+    assert ratio == pytest.approx(0.957, abs=1e-3)  # the shins 4 cm shorter
+    src_tips, dst_tips = _toe_tips(showcase, out.source_map), _toe_tips(out.take, out.target_map)
+    skating = foot_skating(src_tips, showcase.fps)
+    assert foot_skating(dst_tips / ratio, showcase.fps) <= skating + 0.01
+    # The soles turn as the source's (the floor's normal turned as each foot turned from its rest).
+    feet = [[sk.index(m.chains[f"{s}_foot"][0]) for s in ("left", "right")]
+            for sk, m in ((showcase.skeleton, out.source_map), (target, out.target_map))]
+    up = np.broadcast_to([0.0, 0.0, 1.0], (showcase.frames, 2, 3))
+    normals = [quat.rotate(take.world()[0][:, f], up) for take, f in ((showcase, feet[0]), (out.take, feet[1]))]
+    np.testing.assert_allclose(normals[1], normals[0], atol=1e-12)
+    # Where the source's toe tip is in the skating band (2.5 cm), the target's is the source's scaled about the
+    # start on the floor under the hips.
+    hips = showcase.skeleton.index(out.source_map.chains["hips"][0])
+    origin = np.array([*showcase.world()[1][0, hips, :2], 0.0])
+    expected = origin + ratio * (src_tips - origin)
+    near = src_tips[..., 2] < 0.025
+    assert near.sum() > 100
+    np.testing.assert_allclose(dst_tips[near], expected[near], atol=1e-6)
+    # The soles stay on the floor (before: 3 cm under it): the lowest sole point is below the floor only where
+    # the source's is, and where the foot end follows the source's, the sole is the source's scaled (within 2 mm:
+    # this foot keeps the source's size, 4 % more than the scaled one, along its 20 cm).
+    src_low = ratio * _soles(showcase, out.source_map)[..., 2].min(axis=-1)
+    dst_low = _soles(out.take, out.target_map)[..., 2].min(axis=-1)
+    assert dst_low.min() > min(src_low.min(), 0.0) - 1e-3
+    follows = out.foot_weights == 1.0
+    assert follows.mean() > 0.5
+    assert np.abs(dst_low - src_low)[follows].max() < 2e-3
+    # No pops: the target's toe tips (at the source's size) leave the source's by less than 1 cm a frame.
+    step = np.linalg.norm(np.diff(dst_tips / ratio - (expected / ratio), axis=0), axis=-1)
+    assert step.max() < 0.01
+
+
+def test_foot_weight_blends_contacts_and_the_floor():
+    """1 planted and near the floor, 0 high in the air, smoothsteps between (the height band, and FOOT_BLEND_S
+    either side of a contact)."""
+    from addon.core.retarget import FOOT_BLEND_S, FOOT_NEAR_M, _foot_weight
+
+    fps = 30.0
+    frames = 61
+    planted = np.zeros(frames, dtype=bool)
+    planted[30] = True
+    high = np.full(frames, 1.0)
+    weight = _foot_weight(planted, high, fps)
+    blend = FOOT_BLEND_S * fps
+    gap = np.abs(np.arange(frames) - 30) / blend
+    x = np.clip(gap, 0.0, 1.0)
+    np.testing.assert_allclose(weight, 1.0 - x * x * (3.0 - 2.0 * x), atol=1e-12)
+    assert weight[30] == 1.0 and weight[0] == 0.0
+    low, top = FOOT_NEAR_M
+    heights = np.linspace(0.0, 0.2, frames)
+    t = np.clip((heights - low) / (top - low), 0.0, 1.0)
+    np.testing.assert_allclose(_foot_weight(np.zeros(frames, dtype=bool), heights, fps), 1.0 - t * t * (3.0 - 2.0 * t),
+                               atol=1e-12)
+    np.testing.assert_allclose(_foot_weight(planted, heights, fps),
+                               np.maximum(weight, 1.0 - t * t * (3.0 - 2.0 * t)), atol=1e-12)
 
 
 def test_bad_targets_name_what_is_missing(showcase):

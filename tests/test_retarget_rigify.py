@@ -17,6 +17,7 @@ from addon.blender.data.convert import new_armature  # noqa: E402
 from addon.blender.data.takes import baked_strips  # noqa: E402
 from addon.blender.jobs.bake import bake_take  # noqa: E402
 from addon.blender.jobs.retarget import proxy_skeleton, retarget_onto  # noqa: E402
+from addon.core import quat  # noqa: E402
 from addon.core.retarget import retarget  # noqa: E402
 from addon.core.retarget_map import rigify_controls  # noqa: E402
 from addon.core.runtime.rig import HAND_OFFSET  # noqa: E402
@@ -133,7 +134,15 @@ def test_take_on_the_fk_controls_moves_the_deform_bones_as_the_source(rigify_ble
         for a, b in BONES:
             u = src[:, showcase.skeleton.index(side + SOURCE_LIMBS[b])] - src[:, showcase.skeleton.index(side + SOURCE_LIMBS[a])]
             v = heads[f"{DEF_LIMBS[b]}.{s}"] - heads[f"{DEF_LIMBS[a]}.{s}"]
-            assert _angle_deg(u, v).max() < 0.01, (s, a)
+            if a != "foot":
+                assert _angle_deg(u, v).max() < 0.01, (s, a)
+        # The feet turn from their rest as the source's (a foot of another shape: its bone's direction is not
+        # the source's, its sole tilts as the source's): the floor's normal at rest, turned as the foot turned.
+        m = sample_pose(bpy.context.scene, rig, [f"DEF-foot.{s}"], frames)[:, 0, :3, :3]
+        sole = m @ np.linalg.inv(np.array(rig.data.bones[f"DEF-foot.{s}"].matrix_local)[:3, :3]) @ [0.0, 0.0, 1.0]
+        w_src = showcase.world()[0][:, showcase.skeleton.index(side + SOURCE_LIMBS["foot"])]
+        up = quat.rotate(w_src, np.broadcast_to([0.0, 0.0, 1.0], (showcase.frames, 3)))
+        assert _angle_deg(up, sole).max() < 0.01, s
 
 
 def test_contacts_survive_on_the_deform_bones(rigify_blend, showcase):

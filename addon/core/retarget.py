@@ -6,7 +6,11 @@ target bone mapped to it turns the same way after a fixed rest alignment C that 
 rest bone onto the source's: W_t = W_s C. The target's world bone direction is then the source's
 exactly, whatever the two rest poses (T-pose or A-pose); bone rolls live in the rest frames that
 `core.bonespace` applies afterwards, so they cancel too. C is the shortest arc for limb bones and
-a frame alignment (the bone and the body's left-right axis) for the hips, spine, neck and head.
+a frame alignment (the bone and the body's left-right axis) for the hips, spine, neck and head. A
+foot's C aligns the floor and the left-right axis instead: rest feet stand flat on the floor, so the
+foot turns from its rest as the source's does and its sole tilts as the source's (a foot of another
+shape, Rigify's with its ankle higher above the toes, would tilt by the difference of the rest bones'
+pitch if its bone copied the source's direction: 19 degrees heel down, the heel under the floor).
 
 Chains with different bone counts (spine, neck) share the chain's rotation by rest length: the
 source chain's rotations relative to the bone above it, sampled at each target bone's end
@@ -17,7 +21,10 @@ Proportions: the path of the top of the legs (the upper legs' midpoint, where th
 is scaled by the leg-length ratio about the take's start on the floor, so its height over the floor
 is that ratio of the source's whatever the height of each rig's hips joint above it. Then two-bone IK
 (`core.runtime.foot_ik`) pins the ends of planted feet (toe tips; the take's foot contacts) to the
-source's scaled the same way (the foot keeps its rotation), and moves a hand that holds the ball (its hand contact)
+source's scaled the same way (the foot keeps its rotation); the same goal holds wherever the source's
+sole is near the floor and blends smoothly into the transferred pose as the foot rises and away from
+its contacts (`_foot_weight`), so a foot of another shape neither pops at its contacts nor dips into
+the floor between them. It also moves a hand that holds the ball (its hand contact)
 so that the ball sits on its palm where it sat on the source's; where the arm cannot reach (other
 arm proportions), the ball moves onto the palm instead, faded in and out around the hold.
 
@@ -37,14 +44,18 @@ from .errors import CourtsideError
 from .retarget_map import CHAINS, MULTI_BONE_CHAINS, SIDES, BoneMap, RigifyControls, auto_map, is_generated_rigify
 from .runtime.foot_ik import apply_two_bone, rotation_between, two_bone_ik
 from .runtime.rig import HAND_OFFSET
+from .runtime.vectors import smoothstep
 from .skeleton import Skeleton, forward_kinematics
 from .take import Take
 
 CONTACT_ON = 0.5  # a contact value above this is a planted foot / a hand on the ball
 MAX_LEG_RATIO = 3.0  # legs 3 times longer or shorter: different units, not a different body
+FOOT_BLEND_S = 0.2  # a foot's pin fades in and out over this around each contact
+FOOT_NEAR_M = (0.04, 0.12)  # the source's sole this high: its foot end followed fully / not at all
 IK_TOLERANCE_M = 1e-6  # an IK goal this close to the chain's end is left alone
 BALL_BLEND_S = 0.2  # a held ball the hand cannot reach moves onto the palm, faded in / out over this
 ROOT_YAW_SMOOTHING_S = 0.25  # root motion: the facing through a Gaussian of this sigma (seconds)
+FLOOR_UP = np.array([0.0, 0.0, 1.0])  # the floor's normal; rest poses stand on it
 LEG_PARTS = ("upper_leg", "lower_leg", "foot")
 ARM_PARTS = ("upper_arm", "forearm", "hand")
 
@@ -59,6 +70,7 @@ class Retargeted:
     palms: np.ndarray  # (F, 2, 3) the target's palm centres after the IK (the ball sits at goal + miss)
     source_map: BoneMap
     target_map: BoneMap
+    foot_weights: np.ndarray  # (F, 2) how far each foot end follows the source's (1: planted or near the floor)
 
 
 class _Body:
@@ -132,6 +144,20 @@ class _Body:
         joint = self.one.get(f"{side}_toe", self.one[f"{side}_foot"])
         tail = self.skeleton.tails[joint]
         return pos[:, joint] + (0.0 if np.isnan(tail[0]) else quat.rotate(w[:, joint], tail))
+
+    def lowest_sole(self, side: str, w: np.ndarray, pos: np.ndarray) -> np.ndarray:
+        """(F,) the height of the foot's lowest point in a pose: of the heel (under the ankle) and the ball
+        (under the toe joint) on the rest pose's sole (the lowest of the ankle, the toe joint and the toe's
+        end, the foot flat), and the toe's end; as the controller's foot locks find a sole."""
+        foot = self.one[f"{side}_foot"]
+        toe = self.one.get(f"{side}_toe", foot)
+        tail = self.skeleton.tails[toe]
+        tail = np.zeros(3) if np.isnan(tail[0]) else tail
+        sole = min(self.rest[foot, 2], self.rest[toe, 2], self.rest[toe, 2] + tail[2])
+        points = [pos[:, joint] + quat.rotate(w[:, joint], np.broadcast_to(offset, pos[:, joint].shape))
+                  for joint, offset in ((foot, [0.0, 0.0, sole - self.rest[foot, 2]]),
+                                        (toe, [0.0, 0.0, sole - self.rest[toe, 2]]), (toe, tail))]
+        return np.min([p[:, 2] for p in points], axis=0)
 
     def palm(self, side: str, w: np.ndarray, pos: np.ndarray, scale: float = 1.0) -> np.ndarray:
         """(F, 3) the palm centre of a pose: HAND_OFFSET (times `scale`) along the hand bone."""
@@ -222,7 +248,9 @@ def _transfer(src: _Body, dst: _Body, w_src: np.ndarray):
         s, t = src.one.get(chain), dst.one.get(chain)
         if s is None or t is None:
             continue
-        if chain in ("hips", "head"):
+        if chain.endswith("_foot"):  # the rest soles (flat on the floor) onto each other, not the bones
+            align = _frame_alignment(FLOOR_UP, dst.lateral, FLOOR_UP, src.lateral)
+        elif chain in ("hips", "head"):
             aims = (dst.up, src.up) if chain == "hips" else (dst.aim(t), src.aim(s))
             align = _frame_alignment(aims[0], dst.lateral, aims[1], src.lateral)
         else:
@@ -333,6 +361,7 @@ def retarget(take: Take, target: Skeleton, target_map: BoneMap | None = None, so
     contacts = np.zeros((frames, len(CONTACT_BONES))) if take.contacts is None else np.asarray(take.contacts)
     right = quat.rotate(w[:, hips_t], -np.broadcast_to(dst.lateral, (frames, 3)))
     foot_goals = np.full((frames, 2, 3), np.nan)
+    foot_weights = np.zeros((frames, 2))
     palm_goals = np.full((frames, 2, 3), np.nan)
     ball_offsets = np.full((frames, 2, 3), np.nan)
     changed = False
@@ -342,8 +371,12 @@ def retarget(take: Take, target: Skeleton, target_map: BoneMap | None = None, so
         planted = contacts[:, CONTACT_BONES.index(f"{side}_foot")] > CONTACT_ON
         goal = scaled(src.foot_end(side, w_src, p_src))  # where the contact is measured: the toe tip
         foot_goals[planted, k] = goal[planted]
-        ankle_goal = goal - (dst.foot_end(side, w, pos) - pos[:, dst.one[f"{side}_foot"]])
-        changed |= _reach(w, pos, [dst.one[f"{side}_{p}"] for p in LEG_PARTS], ankle_goal, planted, right)
+        # Near the floor and around its contacts the foot end follows the source's (scaled) fully, in the
+        # air its own rotation transfer; in between a smooth blend (feet of other shapes: no pops).
+        weight = foot_weights[:, k] = _foot_weight(planted, src.lowest_sole(side, w_src, p_src) - floor, take.fps)
+        end = dst.foot_end(side, w, pos)
+        ankle_goal = end + weight[:, None] * (goal - end) - (end - pos[:, dst.one[f"{side}_foot"]])
+        changed |= _reach(w, pos, [dst.one[f"{side}_{p}"] for p in LEG_PARTS], ankle_goal, weight > 0, right)
     if changed:
         _inherit(w, mapped, target.parents, unmapped_local)
         _, _, pos = _pose(target, w, hips_t, hips_pos)
@@ -366,7 +399,7 @@ def retarget(take: Take, target: Skeleton, target_map: BoneMap | None = None, so
     out = Take(name=take.name, skeleton=target, rotations=local, translations=translations, fps=take.fps,
                ball=ball, contacts=take.contacts, phases=take.phases, labels=take.labels).validate()
     return Retargeted(out, ratio, foot_goals, palm_goals, ball_offsets, palms, transfer.source_map,
-                     transfer.target_map)
+                      transfer.target_map, foot_weights)
 
 
 def control_take(take: Take, controls: Skeleton, follows, rig: RigifyControls) -> Take:
@@ -514,6 +547,23 @@ def _ball_correction(miss: np.ndarray, fps: float) -> np.ndarray:
     nearest = np.where(np.abs(before - frames) < np.abs(nearest - frames), before, nearest)
     fade = np.clip(1.0 - np.abs(nearest - frames) / max(BALL_BLEND_S * fps, 1.0), 0.0, 1.0)
     return shift[nearest] * fade[:, None]
+
+
+def _foot_weight(planted: np.ndarray, sole: np.ndarray, fps: float) -> np.ndarray:
+    """(F,) how far a foot end follows the source's: 1 in its planted frames (`planted` (F,)) and where the
+    source's sole (`sole` (F,), its height above the floor) is within FOOT_NEAR_M[0] of the floor, 0 above
+    FOOT_NEAR_M[1]; a smoothstep between; faded in and out over FOOT_BLEND_S around each contact."""
+    low, high = FOOT_NEAR_M
+    near = 1.0 - smoothstep((sole - low) / (high - low))
+    if not planted.any():
+        return near
+    on = np.flatnonzero(planted)
+    frames = np.arange(len(planted))
+    after = on[np.clip(np.searchsorted(on, frames), 0, len(on) - 1)]
+    before = on[np.clip(np.searchsorted(on, frames) - 1, 0, len(on) - 1)]
+    gap = np.minimum(np.abs(after - frames), np.abs(frames - before))  # frames to the nearest planted one
+    contact = 1.0 - smoothstep(gap / max(FOOT_BLEND_S * fps, 1.0))
+    return np.maximum(near, contact)
 
 
 def _reach(w, pos, chain, goal, on, bend_axis) -> bool:
