@@ -4,8 +4,10 @@ A-pose arms, Unreal-named with 5 spine + 2 neck bones and longer legs, Blender-n
 it (through the bpy module; baked onto its FK controls, measured on its DEF bones as Blender evaluates
 them), measured per rig:
 
-- limb bone directions against the source (upper arm, forearm, upper leg, lower leg, foot; degrees,
-  median and max over bones and frames), after the rotation transfer alone and after the IK;
+- limb bone directions against the source (upper arm, forearm, upper leg, lower leg; degrees, median and
+  max over bones and frames), after the rotation transfer alone and after the IK; the feet apart: their
+  bone directions (ankle to toe joint, which differ where the rest feet have other shapes) and the tilt of
+  their soles (the floor's normal turned as each foot turned from its rest) against the source's;
 - foot skating (core.runtime.metrics.foot_skating on the toe tips) of the target, also scaled back to the
   source's size, and of the source;
 - planted foot ends' (toe tips') distance to the contact positions they were pinned to (median, max, cm);
@@ -53,8 +55,28 @@ LIMBS = [(f"{side}_{a}", f"{side}_{b}") for side in ("left", "right")
                       ("lower_leg", "foot"), ("foot", "toe"))]
 
 
-LEG_BONES = [k for k, (a, _) in enumerate(LIMBS) if a.split("_", 1)[1] in ("upper_leg", "lower_leg", "foot")]
-ARM_BONES = [k for k in range(len(LIMBS)) if k not in LEG_BONES]
+LEG_BONES = [k for k, (a, _) in enumerate(LIMBS) if a.split("_", 1)[1] in ("upper_leg", "lower_leg")]
+FOOT_BONES = [k for k, (a, _) in enumerate(LIMBS) if a.split("_", 1)[1] == "foot"]
+ARM_BONES = [k for k in range(len(LIMBS)) if k not in LEG_BONES + FOOT_BONES]
+BODY_BONES = LEG_BONES + ARM_BONES  # the feet keep their sole's turn from rest, not their bone's direction
+
+
+def _sole_normals(take, bone_map):
+    """(F, 2, 3) the feet's sole normals: the floor's normal at rest turned as each foot turned from its rest."""
+    rot = take.world()[0]
+    joints = [take.skeleton.index(bone_map.chains[f"{s}_foot"][0]) for s in ("left", "right")]
+    return quat.rotate(rot[:, joints], np.broadcast_to([0.0, 0.0, 1.0], (take.frames, 2, 3)))
+
+
+def _directions(before, after, sole_deg):
+    """The direction columns: body bones (all limb bones but the feet) before / after the IK, the feet's bone
+    directions (the rest poses' foot shapes differ) and the tilt of their soles against the source's."""
+    return {"dir_deg_transfer": [float(np.median(before[:, BODY_BONES])), float(before[:, BODY_BONES].max())],
+            "dir_deg_after_ik": [float(np.median(after[:, BODY_BONES])), float(after[:, BODY_BONES].max())],
+            "dir_deg_after_ik_legs_arms_p95": [float(np.percentile(after[:, LEG_BONES], 95)),
+                                               float(np.percentile(after[:, ARM_BONES], 95))],
+            "foot_dir_deg": [float(np.median(after[:, FOOT_BONES])), float(after[:, FOOT_BONES].max())],
+            "sole_tilt_deg": [float(np.median(sole_deg)), float(sole_deg.max())]}
 
 
 def _bone_vectors(take, bone_map, pairs=LIMBS):
@@ -96,10 +118,8 @@ def measure(take, name, target) -> dict:
     return {"rig": name, "joints": len(target), "spine_neck": f"{len(out.target_map.bones('spine'))}+"
             f"{len(out.target_map.bones('neck'))}", "leg_ratio": out.leg_ratio,
             "hips_height_ratio": float(np.mean(hips_t / hips_s)),
-            "dir_deg_transfer": [float(np.median(before)), float(before.max())],
-            "dir_deg_after_ik": [float(np.median(after)), float(after.max())],
-            "dir_deg_after_ik_legs_arms_p95": [float(np.percentile(after[:, LEG_BONES], 95)),
-                                               float(np.percentile(after[:, ARM_BONES], 95))],
+            **_directions(before, after, _angles(_sole_normals(take, out.source_map),
+                                                 _sole_normals(out.take, out.target_map))),
             "skating_target": foot_skating(_toes(out.take, out.target_map), take.fps),
             # ... and in the source's size: positions / leg ratio (heights and speeds scale with the body)
             "skating_target_normalised": foot_skating(_toes(out.take, out.target_map) / out.leg_ratio, take.fps),
@@ -188,7 +208,10 @@ def _def_sample(rig, frames):
     toes = np.stack([heads[f"{side}_toe"] + y[f"DEF-toe.{s}"] * rig.data.bones[f"DEF-toe.{s}"].length
                      for side, s in (("left", "L"), ("right", "R"))], axis=1)
     hand_axes = np.stack([y[f"DEF-hand.{s}"] for s in "LR"], axis=1)
-    return heads, toes, hand_axes
+    # The sole normals: the floor's normal at rest turned as each DEF foot turned from its rest.
+    soles = np.stack([m[:, names.index(f"DEF-foot.{s}"), :3, :3] @ np.linalg.inv(
+        np.array(rig.data.bones[f"DEF-foot.{s}"].matrix_local)[:3, :3]) @ [0.0, 0.0, 1.0] for s in "LR"], axis=1)
+    return heads, toes, hand_axes, soles
 
 
 def measure_rigify_generated(take) -> dict:
@@ -206,9 +229,10 @@ def measure_rigify_generated(take) -> dict:
     out, baked = retarget_onto(scene, take, rig, frame_start=1)
     seconds = time.perf_counter() - start
     _, plain_baked = retarget_onto(scene, take, rig, ik=False, name="plain", frame_start=take.frames + 10)
-    heads, toes, hand_axes = _def_sample(rig, 1 + np.arange(take.frames))
-    plain_heads, _, _ = _def_sample(rig, take.frames + 10 + np.arange(take.frames))
-    src_vec = _bone_vectors(take, auto_map(take.skeleton))
+    heads, toes, hand_axes, soles = _def_sample(rig, 1 + np.arange(take.frames))
+    plain_heads, *_ = _def_sample(rig, take.frames + 10 + np.arange(take.frames))
+    src_map = auto_map(take.skeleton)
+    src_vec = _bone_vectors(take, src_map)
     def_vec = np.stack([heads[b] - heads[a] for a, b in LIMBS], axis=1)
     before = _angles(src_vec, np.stack([plain_heads[b] - plain_heads[a] for a, b in LIMBS], axis=1))
     after = _angles(src_vec, def_vec)
@@ -225,16 +249,12 @@ def measure_rigify_generated(take) -> dict:
     ball = np.broadcast_to(out.take.ball[:, None], palms.shape)
     palm = np.linalg.norm(ball - palms - out.ball_offsets, axis=-1)[held] * 100
     legs = [f"{s}_upper_leg" for s in ("left", "right")]
-    src_map = auto_map(take.skeleton)
     hips_s = take.world()[1][:, [take.skeleton.index(src_map.chains[c][0]) for c in legs], 2].mean(axis=1)
     hips_t = np.mean([heads[c][:, 2] for c in legs], axis=0)
     return {"rig": "rigify_generated (DEF, evaluated)", "joints": len(rig.data.bones),
             "spine_neck": f"{len(out.target_map.bones('spine'))}+{len(out.target_map.bones('neck'))}",
             "leg_ratio": out.leg_ratio, "hips_height_ratio": float(np.mean(hips_t / hips_s)),
-            "dir_deg_transfer": [float(np.median(before)), float(before.max())],
-            "dir_deg_after_ik": [float(np.median(after)), float(after.max())],
-            "dir_deg_after_ik_legs_arms_p95": [float(np.percentile(after[:, LEG_BONES], 95)),
-                                               float(np.percentile(after[:, ARM_BONES], 95))],
+            **_directions(before, after, _angles(_sole_normals(take, src_map), soles)),
             "dir_deg_def_vs_org": [float(np.median(solve)), float(solve.max())],
             "skating_target": foot_skating(toes, take.fps),
             "skating_target_normalised": foot_skating(toes / out.leg_ratio, take.fps),
@@ -488,14 +508,15 @@ def main(argv=None) -> int:
     rows.append(measure_rigify_generated(take))
     print(f"showcase: {take.frames} frames at {take.fps:g} fps, {len(take.skeleton)} joints (CMU)\n")
     print("| rig | joints | spine+neck | leg ratio | hips height ratio | direction deg, transfer (median / max) "
-          "| after IK (median / max) | skating m/s target (normalised) / source | planted toe tip cm (median / max) "
+          "| after IK (median / max) | feet after IK: bone direction deg (median / max), sole tilt deg (max) | skating m/s target (normalised) / source | planted toe tip cm (median / max) "
           "| held ball to palm cm (median / max) | arm IK short cm (max; frames > 1 cm) | ms |")
-    print("|---|---|---|---|---|---|---|---|---|---|---|---|")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|")
     for r in rows:
         print(f"| {r['rig']} | {r['joints']} | {r['spine_neck']} | {r['leg_ratio']:.4f} | {r['hips_height_ratio']:.4f} "
               f"| {r['dir_deg_transfer'][0]:.1e} / {r['dir_deg_transfer'][1]:.1e} "
               f"| {r['dir_deg_after_ik'][0]:.2f} / {r['dir_deg_after_ik'][1]:.2f} "
               f"(p95 legs {r['dir_deg_after_ik_legs_arms_p95'][0]:.2f}, arms {r['dir_deg_after_ik_legs_arms_p95'][1]:.2f}) "
+              f"| {r['foot_dir_deg'][0]:.2f} / {r['foot_dir_deg'][1]:.2f}, {r['sole_tilt_deg'][1]:.1e} "
               f"| {r['skating_target']:.3f} ({r['skating_target_normalised']:.3f}) / {r['skating_source']:.3f} "
               f"| {r['pin_cm'][0]:.2f} / {r['pin_cm'][1]:.2f} ({r['pinned_frames']}) "
               f"| {r['palm_cm'][0]:.2f} / {r['palm_cm'][1]:.2f} ({r['held_frames']}) "
