@@ -9,7 +9,7 @@ from addon.core.errors import CourtsideError
 from addon.core.library import load_clip
 from addon.core.mirror import mirror_clip
 from addon.core.retime import picked_frames, resample
-from addon.core.tpose import detect_tpose
+from addon.core.tpose import detect_tpose, held_pose_ends, trim_held_pose
 from addon.core.units import detect_unit_scale
 
 
@@ -49,6 +49,28 @@ def test_every_cmu_file_has_its_tpose_at_frame_zero(cmu):
         assert clip.tpose_frame == 0 and clip.frames == raw.frames - 1
         # The motion itself has no T-pose left to find.
         assert detect_tpose(clip) is None, path.name
+
+
+def test_a_pose_held_at_the_end_of_a_take_is_trimmed(cmu):
+    """CMU 06_02 ends with 81 frames of one pose (the export held the take's last frame). Trimming keeps
+    the first held frame; an analytic clip with short repeats (under 0.1 s) keeps them all."""
+    clip = load_clip(cmu / "06_02.bvh")
+    assert held_pose_ends(clip) == (0, 81)
+    trimmed = trim_held_pose(clip)
+    assert trimmed.frames == clip.frames - 81
+    np.testing.assert_array_equal(trimmed.rotations[-1], clip.rotations[-1])
+    assert held_pose_ends(trimmed) == (0, 0)
+    moving = load_clip(cmu / "06_05.bvh")
+    assert held_pose_ends(moving) == (0, 0) and trim_held_pose(moving) is moving
+    # 4 leading repeats at 120 fps (under 12 frames) are motion that paused; 20 are a hold
+    for repeats, expected in ((4, 0), (20, 20)):
+        rot = np.concatenate([np.repeat(moving.rotations[:1], repeats, axis=0), moving.rotations])
+        tra = np.concatenate([np.repeat(moving.translations[:1], repeats, axis=0), moving.translations])
+        padded = moving.with_frames(slice(None))
+        padded = type(moving)(**{**padded.__dict__, "rotations": rot, "translations": tra, "ball": None})
+        assert held_pose_ends(padded) == (expected, 0)
+        if expected:
+            np.testing.assert_array_equal(trim_held_pose(padded).rotations, moving.rotations)
 
 
 def test_resample_120_to_30_with_frame_shifts(cmu):

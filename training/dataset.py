@@ -25,6 +25,7 @@ from addon.core.motion_features import (BALL_KEY_OFFSETS, KEY_OFFSETS, PHASE_KEY
 from addon.core.runtime.encode import assemble, opponent_free
 from addon.core.retime import picked_frames, resample
 from addon.core.sidecar import file_digest, read_sidecar, sidecar_path
+from addon.core.tpose import trim_held_pose
 
 SEQUENCE_LENGTH = 8
 
@@ -135,7 +136,8 @@ def build_dataset(settings: DatasetSettings, progress=None):
     analyses = []
     for i, path in enumerate(paths):
         sidecar = read_sidecar(sidecar_path(path, settings.sidecar_folder)) or {}
-        clip = load_clip(path, sidecar_folder=settings.sidecar_folder, sidecar=sidecar)
+        # A pose held at an end (a capture exported past its take) would teach standing frozen mid-stride.
+        clip = trim_held_pose(load_clip(path, sidecar_folder=settings.sidecar_folder, sidecar=sidecar))
         analysis = analyze_clip(clip, sidecar)
         if settings.require_labels and not analysis.segments:
             raise CourtsideError("clip has no action labels", path)

@@ -382,10 +382,15 @@ class _Solver:
                 return hand, found
         # The release speed is the palm's, slower than the ball on a running dribble, so the free
         # bounce may pass a hand that does catch it: any one-bounce flight to the dribbling hand the
-        # hands' velocities agree with as well as a mid-clip catch's.
-        # A catch needs the hand to keep the ball a while inside the clip (CONTACT_MIN_S), as mid-clip.
-        rising = frames[(rise > 0) & (self.height[frames, dribbling] <= DRIBBLE_HEIGHT_MAX)
-                        & (frames < self.frames - max(int(CONTACT_MIN_S * self.fps), 1))]
+        # hands' velocities agree with as well as a mid-clip catch's, in the dribble's rhythm (no
+        # longer than the clip's longest caught flight), with the hand keeping the ball a while
+        # (CONTACT_MIN_S) inside the clip. A hand that does not move at all is a capture frozen on
+        # its last pose (CMU 06_02 ends with 81 such frames): no evidence of a catch.
+        contact = max(int(CONTACT_MIN_S * self.fps), 1)
+        longest = max((f[1] - f[0] for f in self.sol.flights), default=0)
+        moving = np.linalg.norm(self.p.palm_velocity[frames, dribbling], axis=-1) > 1e-9
+        rising = frames[(rise > 0) & (self.height[frames, dribbling] <= DRIBBLE_HEIGHT_MAX) & moving
+                        & (frames < self.frames - contact) & (frames - release <= longest)]
         if len(rising):
             found = self.solve_flight(release, start_pos, velocity, rising[rising >= release + int(FLIGHT_MIN_S * self.fps)],
                                       lambda c: self.hand_ball(dribbling, c), lambda c: self.vel[c, dribbling])

@@ -76,3 +76,30 @@ def remove_frame(clip: Clip, frame: int) -> Clip:
     keep = (slice(1, None) if frame == 0 else slice(0, -1) if frame == clip.frames - 1
             else np.delete(np.arange(clip.frames), frame))
     return clip.with_frames(keep, tpose_frame=frame)
+
+
+HELD_POSE_MIN_S = 0.1  # a pose repeated exactly for this long at an end is no motion
+
+
+def held_pose_ends(clip: Clip) -> tuple[int, int]:
+    """(leading, trailing) frames that repeat their neighbour's pose exactly (every rotation and
+    translation equal): a capture exported past the take holds the last pose (CMU 06_02 ends with
+    0.67 s of one frame). Real motion never repeats bit for bit, so a run of HELD_POSE_MIN_S or more
+    at an end is no motion; shorter runs count as 0."""
+    if clip.frames < 2:
+        return 0, 0
+    same = ((np.diff(clip.rotations, axis=0) == 0).all(axis=(1, 2))
+            & (np.diff(clip.translations, axis=0) == 0).all(axis=(1, 2)))  # frame i + 1 repeats frame i
+    lead = int(np.argmin(same)) if not same.all() else len(same)
+    trail = int(np.argmin(same[::-1])) if not same.all() else len(same)
+    minimum = max(int(round(HELD_POSE_MIN_S * clip.fps)), 1)
+    return (lead if lead >= minimum else 0), (trail if trail >= minimum else 0)
+
+
+def trim_held_pose(clip: Clip) -> Clip:
+    """The clip without its held-pose ends (`held_pose_ends`); the clip itself when it has none."""
+    lead, trail = held_pose_ends(clip)
+    if not lead and not trail:
+        return clip
+    # A leading hold keeps its last frame (the motion starts from it); a trailing one its first.
+    return clip.with_frames(slice(lead, clip.frames - trail))
