@@ -15,7 +15,7 @@ flag. Per group (dribble = run, lrun, back, turnhook, lleg...; layup; shot; pick
   the same labels computed from the tracked ball and the source contacts (a hand touches when the
   flag is set and its palm is within radius + 0.1 m of the tracked ball).
 
-Run: python benchmarks/bench_ball.py [--clips SUBSTRING ...] [--per-clip]
+Run: python benchmarks/bench_ball.py [--clips SUBSTRING ...] [--per-clip] [--plot OUT.png]
 Prints numbers only; nothing is asserted (tests/test_ball_real.py asserts the targets).
 """
 from __future__ import annotations
@@ -253,11 +253,43 @@ def groups(results: list[ClipResult]) -> dict[str, list[ClipResult]]:
     return {k: v for k, v in out.items() if v}
 
 
+def plot_clips(clips: list[ClipData], out: Path) -> None:
+    """One panel per clip: the tracked and the solved ball's height, both palms, the source flag and
+    our contacts, so a wrong hand, a missed bounce or a late catch shows at a glance."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    fig, axes = plt.subplots(len(clips), 1, figsize=(10, 2.4 * len(clips)), squeeze=False)
+    for ax, c in zip(axes[:, 0], clips):
+        points = points_of(c)
+        sol = solve_ball(points, c.fps)
+        t = np.arange(len(c.ball)) / c.fps
+        ours = known_ball_contacts(points, sol.positions, ContactSettings(), sol.resting)[:, :2].any(axis=1)
+        ax.fill_between(t, 0, 1.6, where=c.contact.astype(bool), color="0.88", step="mid", label="source contact")
+        ax.fill_between(t, 1.6, 1.75, where=ours, color="tab:green", step="mid", label="our contact")
+        ax.plot(t, points.height(points.palms[:, 0]), color="tab:blue", lw=1, label="left palm")
+        ax.plot(t, points.height(points.palms[:, 1]), color="tab:red", lw=1, label="right palm")
+        ax.plot(t, points.height(c.ball), color="black", lw=1.6, label="tracked ball")
+        ax.plot(t, points.height(sol.positions), color="tab:orange", lw=1.6, ls="--", label="solved ball")
+        err = np.linalg.norm(sol.positions - c.ball, axis=1)
+        ax.set_title(f"{c.name}: error median {np.nanmedian(err):.3f} m, unsolved {int(np.isnan(err).sum())} frames",
+                     fontsize=9, loc="left")
+        ax.set_ylim(0, 1.8)
+        ax.set_ylabel("height m")
+    axes[0, 0].legend(fontsize=7, ncol=6, loc="upper right")
+    axes[-1, 0].set_xlabel("seconds")
+    fig.tight_layout()
+    fig.savefig(out, dpi=80)
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--clips", nargs="*", default=(), help="only clips whose file name contains one of these")
     parser.add_argument("--per-clip", action="store_true")
+    parser.add_argument("--plot", metavar="PNG", help="also plot the chosen clips' ball heights into this image")
     args = parser.parse_args(argv)
+    if args.plot:
+        plot_clips(ballplay_clips(args.clips), Path(args.plot))
     results = [evaluate(c) for c in ballplay_clips(args.clips)]
     print(HEADER)
     if args.per_clip:
