@@ -262,16 +262,18 @@ def long_run(bundle, skeleton, steps, seed):
                 rss_growth=_rss_bytes() - rss if rss is not None else 0, controller=controller)
 
 
-def test_18000_steps_of_random_control_stay_finite_bounded_and_flat_in_memory(tiny):
+def test_6000_steps_of_random_control_stay_finite_bounded_and_flat_in_memory(tiny):
+    """200 s of random control: the last third no wider than twice the first two thirds, memory flat
+    (18,000 steps until the suite had to fit 15 minutes: it was its slowest test at 2 minutes)."""
     bundle, skeleton = tiny
-    run = long_run(bundle, skeleton, 18000, seed=1)
+    run = long_run(bundle, skeleton, 6000, seed=1)
     s = run["controller"].settings
     assert run["finite"]
     assert 0.3 < run["hips_z"].min() and run["hips_z"].max() < 2.0, (run["hips_z"].min(), run["hips_z"].max())
     # A two-epoch network makes odd poses (its hips wander up to a few metres from the root), but
     # nothing grows without bound; the default network's poses stay within 2.5 m (below).
     assert run["extent"].max() < 10.0
-    assert run["extent"][-6000:].max() < 2 * run["extent"][:12000].max() + 1.0
+    assert run["extent"][-2000:].max() < 2 * run["extent"][:4000].max() + 1.0
     assert run["ball_z"].min() >= s.ball_radius - 1e-9
     assert run["torso_gap"].min() > -1e-6
     assert run["rss_growth"] < 16 * 2 ** 20, run["rss_growth"]
