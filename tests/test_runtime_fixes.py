@@ -221,7 +221,8 @@ def test_foot_soles_from_the_rest_pose(default):
 def test_a_planted_foot_lowest_point_is_on_its_floor(default, hip_drop):
     """Fully planted, the foot's lowest sole point is on the floor, unless the leg is stretched to
     `max_leg_extension` (the network stands the hips too high for that foot: then it is as low as
-    the leg reaches, never higher than the network has it); never below the floor. Letting the hips
+    the leg reaches, never higher than the network has it unless the network's is under the floor);
+    never below the floor. Letting the hips
     down (`max_hip_drop_m`) plants the feet on average less than half as high as the network has
     them. The IK does not feed back into the network, so a run without it is the same motion."""
     bundle, skeleton = default
@@ -243,7 +244,8 @@ def test_a_planted_foot_lowest_point_is_on_its_floor(default, hip_drop):
         np.testing.assert_allclose(lowest[full & ~stretched], c.settings.floor, atol=1e-4)
         on_floor += int((full & ~stretched).sum())
         network = soles.lowest(raw.state.g_rot, raw.state.g_pos)[0]
-        assert (lowest[full & ~stretched] <= network[full & ~stretched] + 1e-6).all()  # never lifted
+        # never lifted above the network's foot, unless that is under the floor (then onto it)
+        assert (lowest[full & ~stretched] <= np.maximum(network, c.settings.floor)[full & ~stretched] + 1e-6).all()
         planted.append(lowest[full])
         own.append(network[full])
     planted, own = np.concatenate(planted), np.concatenate(own)
