@@ -1,4 +1,6 @@
 """Units, T-pose, resampling and mirroring on real CMU clips and analytic cases."""
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
@@ -66,11 +68,13 @@ def test_a_pose_held_at_the_end_of_a_take_is_trimmed(cmu):
     for repeats, expected in ((4, 0), (20, 20)):
         rot = np.concatenate([np.repeat(moving.rotations[:1], repeats, axis=0), moving.rotations])
         tra = np.concatenate([np.repeat(moving.translations[:1], repeats, axis=0), moving.translations])
-        padded = moving.with_frames(slice(None))
-        padded = type(moving)(**{**padded.__dict__, "rotations": rot, "translations": tra, "ball": None})
+        padded = replace(moving, rotations=rot, translations=tra, ball=None)
         assert held_pose_ends(padded) == (expected, 0)
         if expected:
             np.testing.assert_array_equal(trim_held_pose(padded).rotations, moving.rotations)
+    still = replace(moving, rotations=np.repeat(moving.rotations[:1], 50, axis=0),
+                    translations=np.repeat(moving.translations[:1], 50, axis=0), ball=None)
+    assert held_pose_ends(still) == (0, 0) and trim_held_pose(still) is still  # one pose: kept, not emptied
 
 
 def test_resample_120_to_30_with_frame_shifts(cmu):

@@ -357,8 +357,8 @@ class _Solver:
     def final_catch(self, release: int, start_pos, velocity, dribbling: int):
         """After the last dribble: (hand, flight) of the hand the free ball comes back to (its free
         bounce within CATCH_REACH of the hand), solved like any catch and kept when its end velocities
-        agree with that hand's; the other hand only where the dribbling hand has none. None: it
-        bounces away freely."""
+        agree with that hand's; the other hand only where the dribbling hand has none; else any catch
+        frame of the dribbling hand in the clip's rhythm (below). None: it bounces away freely."""
         g = self.s.gravity
         frames = np.arange(release + 1, self.frames)
         tau = (frames - release) / self.fps
@@ -369,17 +369,21 @@ class _Solver:
         rise = tau - t_hit
         travel = np.where(rise > 0, t_hit + self.s.bounce_grip * rise, tau)
         ball = np.column_stack([start_pos[:2] + velocity[:2] * travel[:, None], floor_z + v_up * rise - g * rise ** 2 / 2])
+
+        def catch(hand, candidates):
+            found = self.solve_flight(release, start_pos, velocity, candidates,
+                                      lambda c: self.hand_ball(hand, c), lambda c: self.vel[c, hand])
+            return (hand, found) if found is not None and found[5] <= FLIGHT_COST_MAX else None
+
         for hand in (dribbling, 1 - dribbling):
-            gap = np.linalg.norm(ball - self.hand_ball(hand, frames), axis=-1)
-            close = (rise > 0) & (gap < CATCH_REACH)
+            close = (rise > 0) & (np.linalg.norm(ball - self.hand_ball(hand, frames), axis=-1) < CATCH_REACH)
             if not close.any():
                 continue
             reach = int(frames[np.argmax(close)])
             lo, hi = max(release + int(FLIGHT_MIN_S * self.fps), reach - 3), min(reach + 3, self.frames - 1)
-            found = self.solve_flight(release, start_pos, velocity, np.arange(lo, hi + 1),
-                                      lambda c, h=hand: self.hand_ball(h, c), lambda c, h=hand: self.vel[c, h])
-            if found is not None and found[5] <= FLIGHT_COST_MAX:
-                return hand, found
+            found = catch(hand, np.arange(lo, hi + 1))
+            if found is not None:
+                return found
         # The release speed is the palm's, slower than the ball on a running dribble, so the free
         # bounce may pass a hand that does catch it: any one-bounce flight to the dribbling hand the
         # hands' velocities agree with as well as a mid-clip catch's, in the dribble's rhythm (no
@@ -390,13 +394,9 @@ class _Solver:
         longest = max((f[1] - f[0] for f in self.sol.flights), default=0)
         moving = np.linalg.norm(self.p.palm_velocity[frames, dribbling], axis=-1) > 1e-9
         rising = frames[(rise > 0) & (self.height[frames, dribbling] <= DRIBBLE_HEIGHT_MAX) & moving
-                        & (frames < self.frames - contact) & (frames - release <= longest)]
-        if len(rising):
-            found = self.solve_flight(release, start_pos, velocity, rising[rising >= release + int(FLIGHT_MIN_S * self.fps)],
-                                      lambda c: self.hand_ball(dribbling, c), lambda c: self.vel[c, dribbling])
-            if found is not None and found[5] <= FLIGHT_COST_MAX:
-                return dribbling, found
-        return None
+                        & (frames >= release + int(FLIGHT_MIN_S * self.fps)) & (frames < self.frames - contact)
+                        & (frames - release <= longest)]
+        return catch(dribbling, rising)
 
     def throw(self, hands: tuple, lo: int, hi: int, track):
         """(peak, release frame, ball velocity) of a throw by `hands` within frames lo..hi, or None.
@@ -483,7 +483,7 @@ def _solve(sv: "_Solver", confirm: bool = True) -> BallSolution:
 
     prev = None  # (kind, release frame, release pos, ball velocity, hand) of the last possession
     contact_min = max(int(CONTACT_MIN_S * fps), 1)
-    for kind, start_hint, end, extra in possessions:
+    for kind, start_hint, end, extra in possessions:  # start_hint: a hold's start, a push's `dominant`
         if prev is not None and prev[0] == "shot":
             sol.notes.append(f"frames {end}: hand motion after the shot at frame {prev[1]} has no ball to hold")
             continue

@@ -42,7 +42,7 @@ from .ball import BALL_RADIUS_M
 from .contacts import CONTACT_BONES
 from .errors import CourtsideError
 from .retarget_map import CHAINS, MULTI_BONE_CHAINS, SIDES, BoneMap, RigifyControls, auto_map, is_generated_rigify
-from .runtime.foot_ik import apply_two_bone, rotation_between, two_bone_ik
+from .runtime.foot_ik import apply_two_bone, rotation_between, sole_offsets, two_bone_ik
 from .runtime.rig import HAND_OFFSET
 from .runtime.vectors import smoothstep
 from .skeleton import Skeleton, forward_kinematics
@@ -152,12 +152,9 @@ class _Body:
         foot = self.one[f"{side}_foot"]
         toe = self.one.get(f"{side}_toe", foot)
         tail = self.skeleton.tails[toe]
-        tail = np.zeros(3) if np.isnan(tail[0]) else tail
-        sole = min(self.rest[foot, 2], self.rest[toe, 2], self.rest[toe, 2] + tail[2])
-        points = [pos[:, joint] + quat.rotate(w[:, joint], np.broadcast_to(offset, pos[:, joint].shape))
-                  for joint, offset in ((foot, [0.0, 0.0, sole - self.rest[foot, 2]]),
-                                        (toe, [0.0, 0.0, sole - self.rest[toe, 2]]), (toe, tail))]
-        return np.min([p[:, 2] for p in points], axis=0)
+        joints, offsets = sole_offsets(self.rest, foot, toe, np.zeros(3) if np.isnan(tail[0]) else tail)
+        points = pos[:, joints] + quat.rotate(w[:, joints], np.broadcast_to(offsets, pos[:, joints].shape))
+        return points[..., 2].min(axis=1)
 
     def palm(self, side: str, w: np.ndarray, pos: np.ndarray, scale: float = 1.0) -> np.ndarray:
         """(F, 3) the palm centre of a pose: HAND_OFFSET (times `scale`) along the hand bone."""
@@ -540,13 +537,18 @@ def _ball_correction(miss: np.ndarray, fps: float) -> np.ndarray:
         return np.zeros((len(miss), 3))
     count = np.maximum(held.sum(axis=1), 1)[:, None]
     shift = np.where(held[..., None], miss, 0.0).sum(axis=1) / count  # both hands on it: halfway
-    frames = np.arange(len(miss))
-    on = np.flatnonzero(holding)
-    nearest = on[np.clip(np.searchsorted(on, frames), 0, len(on) - 1)]
-    before = on[np.clip(np.searchsorted(on, frames) - 1, 0, len(on) - 1)]
-    nearest = np.where(np.abs(before - frames) < np.abs(nearest - frames), before, nearest)
-    fade = np.clip(1.0 - np.abs(nearest - frames) / max(BALL_BLEND_S * fps, 1.0), 0.0, 1.0)
+    nearest = _nearest_on(holding)
+    fade = np.clip(1.0 - np.abs(nearest - np.arange(len(miss))) / max(BALL_BLEND_S * fps, 1.0), 0.0, 1.0)
     return shift[nearest] * fade[:, None]
+
+
+def _nearest_on(mask: np.ndarray) -> np.ndarray:
+    """(F,) for each frame the nearest frame where `mask` (F,) bool is True (it has one)."""
+    frames = np.arange(len(mask))
+    on = np.flatnonzero(mask)
+    after = on[np.clip(np.searchsorted(on, frames), 0, len(on) - 1)]
+    before = on[np.clip(np.searchsorted(on, frames) - 1, 0, len(on) - 1)]
+    return np.where(np.abs(before - frames) < np.abs(after - frames), before, after)
 
 
 def _foot_weight(planted: np.ndarray, sole: np.ndarray, fps: float) -> np.ndarray:
@@ -557,11 +559,7 @@ def _foot_weight(planted: np.ndarray, sole: np.ndarray, fps: float) -> np.ndarra
     near = 1.0 - smoothstep((sole - low) / (high - low))
     if not planted.any():
         return near
-    on = np.flatnonzero(planted)
-    frames = np.arange(len(planted))
-    after = on[np.clip(np.searchsorted(on, frames), 0, len(on) - 1)]
-    before = on[np.clip(np.searchsorted(on, frames) - 1, 0, len(on) - 1)]
-    gap = np.minimum(np.abs(after - frames), np.abs(frames - before))  # frames to the nearest planted one
+    gap = np.abs(_nearest_on(planted) - np.arange(len(planted)))  # frames to the nearest planted one
     contact = 1.0 - smoothstep(gap / max(FOOT_BLEND_S * fps, 1.0))
     return np.maximum(near, contact)
 

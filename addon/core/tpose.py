@@ -85,13 +85,14 @@ def held_pose_ends(clip: Clip) -> tuple[int, int]:
     """(leading, trailing) frames that repeat their neighbour's pose exactly (every rotation and
     translation equal): a capture exported past the take holds the last pose (CMU 06_02 ends with
     0.67 s of one frame). Real motion never repeats bit for bit, so a run of HELD_POSE_MIN_S or more
-    at an end is no motion; shorter runs count as 0."""
+    at an end is no motion; shorter runs count as 0, and so does a clip of one pose throughout."""
     if clip.frames < 2:
         return 0, 0
     same = ((np.diff(clip.rotations, axis=0) == 0).all(axis=(1, 2))
             & (np.diff(clip.translations, axis=0) == 0).all(axis=(1, 2)))  # frame i + 1 repeats frame i
-    lead = int(np.argmin(same)) if not same.all() else len(same)
-    trail = int(np.argmin(same[::-1])) if not same.all() else len(same)
+    if same.all():
+        return 0, 0  # one pose throughout (a rest or reference pose): nothing to trim it to
+    lead, trail = int(np.argmin(same)), int(np.argmin(same[::-1]))
     minimum = max(int(round(HELD_POSE_MIN_S * clip.fps)), 1)
     return (lead if lead >= minimum else 0), (trail if trail >= minimum else 0)
 

@@ -78,6 +78,15 @@ def apply_two_bone(g_rot: np.ndarray, upper, middle, knee: np.ndarray, hip: np.n
     g_rot[..., middle, :] = quat.multiply(hip, quat.multiply(knee, g_rot[..., middle, :]))
 
 
+def sole_offsets(rest: np.ndarray, ankle: int, toe: int, tail: np.ndarray) -> tuple[list[int], np.ndarray]:
+    """A foot's floor points from its rest pose (`rest` (J, 3) joint positions, the foot flat): the heel
+    under the ankle and the ball under the toe joint on the rest sole (the lowest of the ankle, the toe
+    joint and the toe end `tail`), and the toe end itself. Returns their bones [ankle, toe, toe] and
+    (3, 3) offsets in those bones' frames (rest rotations: the world's)."""
+    sole = min(rest[ankle, 2], rest[toe, 2], rest[toe, 2] + tail[2])
+    return [ankle, toe, toe], np.array([[0.0, 0.0, sole - rest[ankle, 2]], [0.0, 0.0, sole - rest[toe, 2]], tail])
+
+
 class FootSoles:
     """Where each foot of a rig can touch the floor, from its rest pose (the foot flat, as the
     mannequin's sole is made): a heel point under the ankle and a ball point under the toe joint on
@@ -96,11 +105,9 @@ class FootSoles:
             k = np.flatnonzero(rig.foot_sides == side)
             toe = int(rig.foot_joints[k[0]]) if len(k) else ankle
             tail = rig.foot_tails[k[0], :, 0] if len(k) else np.zeros(3)
-            sole = min(rest[ankle, 2], rest[toe, 2], rest[toe, 2] + tail[2])
-            joints = [ankle, toe, toe]
-            offsets = [np.array([0.0, 0.0, sole - rest[ankle, 2]]), np.array([0.0, 0.0, sole - rest[toe, 2]]), tail]
+            joints, offsets = sole_offsets(rest, ankle, toe, tail)
             self.joints.append(joints)
-            self.offsets.append(np.array(offsets))
+            self.offsets.append(offsets)
         self.joints = np.array(self.joints, dtype=int).reshape(-1, 3)  # (S, 3)
         self.offsets = np.array(self.offsets, dtype=float).reshape(-1, 3, 3)  # (S, 3, 3)
 
