@@ -311,6 +311,26 @@ def test_styles_amplitude_zero_is_deterministic_and_seeds_repeat(tiny):
     np.testing.assert_array_equal(loose, _motion(bundle, skeleton, "loose", frames=200))
 
 
+def test_a_style_fades_in_after_an_unstyled_warm_up(tiny):
+    """A styled warm-up could settle with the ball out of the hands (the take then starts with it on
+    the floor): the warm-up runs without the style, which then fades in over style_fade_in_s."""
+    bundle, skeleton = tiny
+    plain, styled = settled(bundle, skeleton), settled(bundle, skeleton, style=Style("x", 5, 0.5))
+    np.testing.assert_array_equal(plain.state.g_pos, styled.state.g_pos)
+    np.testing.assert_array_equal(plain.state.ball_pos, styled.state.ball_pos)
+    gaps = []
+    for _ in range(40):
+        a, b = (c.step(DT, {"move_x": 0.6, "dribble_y": 0.5})[0].positions for c in (plain, styled))
+        gaps.append(np.abs(a - b).max())
+    fade = int(round(ControllerSettings().style_fade_in_s / DT))
+    assert gaps[0] < 0.1 * max(gaps[fade:])  # nothing of the style in the first frame yet ...
+    assert max(gaps[fade:]) > 1e-3  # ... all of it once faded in
+    at_once = settled(bundle, skeleton, style=Style("x", 5, 0.5), settings=ControllerSettings(style_fade_in_s=0.0))
+    first = at_once.step(DT, {"move_x": 0.6, "dribble_y": 0.5})[0].positions
+    plain2 = settled(bundle, skeleton).step(DT, {"move_x": 0.6, "dribble_y": 0.5})[0].positions
+    assert np.abs(first - plain2).max() > gaps[0]
+
+
 def test_style_noise_blends_to_new_seeds_keeping_the_spread():
     std = np.linspace(0.5, 2.0, 110)
     fixed = StyleNoise(Style("s", 4, 0.5), std)

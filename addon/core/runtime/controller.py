@@ -36,7 +36,7 @@ from .pose import foot_ends, hands_to_ball, palms, pose
 from .rig import Rig, skeleton_for_bundle
 from .settings import ControllerSettings
 from .state import CharacterState, SharedBall
-from .vectors import unit, wrap, yaw_vec
+from .vectors import smoothstep, unit, wrap, yaw_vec
 
 START_SPACING_M = 1.5  # default start positions: this far apart along y
 BALL_AHEAD_M, BALL_HEIGHT_M = 0.3, 0.5  # a starting owner without a ball in its row gets one here
@@ -195,11 +195,15 @@ class Controller:
         # Warm-up: the ball goes where the network puts it (the start pose has no hand on it yet), so
         # the take starts with the ball in the dribbling hand's rhythm; physics from the first step on.
         physics, s.free_ball_physics = s.free_ball_physics, False
+        # ... and without a style: a styled warm-up can settle with the ball out of the hands, and the
+        # take would start with it on the floor. The style fades in once the take starts.
+        self._warming_up, self._style_in = True, 0.0
         try:
             for _ in range(int(round(s.warmup_s * FPS))):
                 self._tick(np.broadcast_to(NEUTRAL_VALUES, (n, len(NEUTRAL_VALUES))))
         finally:
             s.free_ball_physics = physics
+            self._warming_up = False
         # The feet lock afresh where the settled pose puts them (not where the mean pose had them).
         self.state.locked[:] = False
         self.state.lock_weight[:] = 0.0
@@ -321,11 +325,14 @@ class Controller:
         is added to the block, the commanded trajectory's part of it bounded (`styles.bound_control`;
         skipped for steady styles)."""
         active = [i for i, st in enumerate(self._styles) if not st.deterministic]
-        if not active:
+        if not active or self._warming_up:
             return
+        fade = self.settings.style_fade_in_s
+        self._style_in = min(self._style_in + FRAME_S / fade, 1.0) if fade > 0 else 1.0
         block = self.layout.input("control")
         z = self.runtime.encode(x_norm[active, block])
-        eps = np.stack([self.noise[i].sample(FRAME_S) * self._styles[i].amplitude for i in active])
+        weight = float(smoothstep(self._style_in))
+        eps = np.stack([self.noise[i].sample(FRAME_S) * self._styles[i].amplitude * weight for i in active])
         eps = bound_noise(eps, self.bundle["control.latent_std"])
         change = self.runtime.decode(z + eps.astype(np.float32)) - self.runtime.decode(z)
         x_norm[active, block] += bound_control(change, self._commanded).astype(x_norm.dtype)

@@ -78,7 +78,8 @@ class ControllerSettings:
     # (0.5 = the CMU dribbling mean: 0.64 m and 1.68 m/s).
     pivot_height: tuple = (0.34, 0.94)
     pivot_momentum: tuple = (0.9, 2.5)
-    warmup_s: float = 1.0  # neutral frames run at reset so the first pose is settled
+    warmup_s: float = 1.0  # neutral frames run at reset so the first pose is settled (without the style)
+    style_fade_in_s: float = 0.5  # after the warm-up the style's noise fades in over this (0: at once)
     # Spin (the triggers): the spin drives the root's facing itself, the character turning rigidly about
     # the planted foot (standing) or the root (moving), the travel velocity kept in the world.
     spin_ramp_s: float = 0.1  # the spin's angular speed (and its weight) ramps in over this ...
