@@ -372,7 +372,7 @@ def test_a_shot_flies_bounces_and_never_goes_below_the_floor(tiny):
     results = [c.step(DT, {"hold": 1.0, "shoot": 1.0 if 10 <= f < 40 else 0.0})[0] for f in range(150)]
     free = np.array([x.ball_free for x in results])
     z = np.array([x.ball[2] for x in results])
-    assert free[40:].all()  # released by the wind-up at the latest
+    assert free[10 + 36:].all()  # released within the shot window (1.2 s) at the latest
     released = int(np.argmax(free))
     assert z[released:].max() > 2.0 and z.min() >= r - 1e-9
     vz = np.diff(z[released:])
@@ -683,7 +683,7 @@ def test_shared_ball_shots_free_the_ball_for_everyone(tiny):
     bundle, skeleton = tiny
     c = Controller(bundle, skeleton, characters=2, positions=[[0.0, 0.0], [0.0, 3.0]], shared_ball=True)
     assert c.owner == 0
-    results = [c.step(DT, [{"hold": 1.0, "shoot": 1.0 if 5 <= f < 30 else 0.0}, {}]) for f in range(60)]
+    results = [c.step(DT, [{"hold": 1.0, "shoot": 1.0 if 5 <= f < 30 else 0.0}, {}]) for f in range(70)]  # (shot within 1.2 s)
     assert results[-1][0].owner is None and results[-1][1].owner is None
     assert all(r[0].ball_free and not r[0].has_ball for r in results[-20:])
     assert min(r[0].ball[2] for r in results) >= c.settings.ball_radius - 1e-9

@@ -40,6 +40,8 @@ from .vectors import clip, length, smoothstep, to_local, to_world, unit, yaw_vec
 HAND_CONTACTS = [CONTACT_BONES.index("left_hand"), CONTACT_BONES.index("right_hand")]
 BALL_FLOOR_CONTACT = CONTACT_BONES.index("ball")
 SHOT_TAKEN_S = -1e9  # shoot_time after a shot: one shot per press
+NOT_ARMED = -1.0  # shot_clock with no shot armed
+SHOT_TOP_DROP_M = 0.02  # a held ball this far below its highest since the lift has passed the top
 BOUNCE_FRICTION = 0.9  # of the horizontal speed kept at each bounce
 ROLL_SPEED = 0.5  # m/s: a bounce slower than this stops bouncing; the ball rolls
 ROLLING_RESISTANCE = 0.8  # 1/s: the share of a rolling ball's speed lost per second
@@ -84,7 +86,13 @@ class _Frame:
 
 def step_ball(st, rig, s, ball_out, facing, shoot, shared: SharedBall | None) -> None:
     """One frame of every ball, then the floor, the torsos and the ball histories."""
-    st.shoot_time = np.where(shoot > PRESSED, st.shoot_time + FRAME_S, 0.0)
+    pressed = shoot > PRESSED
+    fresh = pressed & (st.shoot_time == 0.0)  # a press starts: it arms a shot (`_shot_leaves`)
+    st.shoot_time = np.where(pressed, st.shoot_time + FRAME_S, 0.0)
+    st.shot_clock = np.where(fresh, 0.0, np.where(st.shot_clock >= 0.0, st.shot_clock + FRAME_S, NOT_ARMED))
+    st.shot_clock[st.shot_clock > s.shot_window_s + FRAME_S] = NOT_ARMED  # (a free ball's press runs out)
+    st.shot_low = np.where(fresh, NEVER_S, st.shot_low)
+    st.shot_high = np.where(fresh, -NEVER_S, st.shot_high)
     st.since_release = st.since_release + FRAME_S
     frame = _Frame(st, rig, s, ball_out, facing)
     st.hand_grip = np.zeros_like(st.hand_grip)  # (set by the hand that holds a ball this frame)
@@ -136,13 +144,11 @@ def _one_ball(st, s, frame: _Frame, row: int, holder, catchers: np.ndarray, shar
 def _carry(st, s, frame: _Frame, row: int, holder: int, shared: SharedBall | None) -> bool:
     """A held ball for one frame; False when it leaves the hands (a shot, or the network let go)."""
     pos, vel = st.ball_pos[row], st.ball_vel[row]
-    height = pos[2] - s.floor
-    if st.shoot_time[holder] > 0 and (st.shoot_time[holder] >= s.shot_windup_s or
-                                      (height >= s.shot_release_height and vel[2] > 0)):
-        vel[:] = shot_velocity(pos, frame.facing[holder], s.floor, s.gravity)
-        st.shoot_time[holder] = SHOT_TAKEN_S
-        return False
     net = frame.net[holder]
+    if _shot_leaves(st, s, holder, pos[2] - s.floor, vel[2], net):
+        vel[:] = shot_velocity(pos, frame.facing[holder], s.floor, s.gravity)
+        st.shoot_time[holder], st.shot_clock[holder] = SHOT_TAKEN_S, NOT_ARMED
+        return False
     if shared is not None and shared.handover_left > 0:  # just stolen: from the stealer's palm to its network's ball
         shared.handover_left = max(shared.handover_left - FRAME_S, 0.0)
         held = frame.palms[holder, st.steal_side[holder]] + shared.handover_offset
@@ -195,6 +201,23 @@ def _carry(st, s, frame: _Frame, row: int, holder: int, shared: SharedBall | Non
     pos[:] = pos + (goal - pos) * w
     vel[:] = (pos - start) / FRAME_S if s.free_ball_physics else frame.net_vel[holder]
     return True
+
+
+def _shot_leaves(st, s, holder: int, height: float, rising: float, net: bool) -> bool:
+    """Whether an armed shot (a shoot press within `shot_window_s`) leaves the hands this frame: at
+    the top of the lift (the held ball has risen `shot_lift_m` above its lowest since the press and
+    come back down from its highest by SHOT_TOP_DROP_M), when the network lets the ball go, rising past `shot_release_height`, or at the
+    end of the window. A shooter releases at the top of the arms' extension, not when the button
+    says; the network's own lift comes after the press (the shoot label covers the gather)."""
+    clock = st.shot_clock[holder]
+    if clock < 0.0:
+        return False
+    st.shot_low[holder] = min(st.shot_low[holder], height)
+    st.shot_high[holder] = max(st.shot_high[holder], height) if height > st.shot_low[holder] else height
+    # (past the top: come down a little from the highest point after the lift, so that a slow lift
+    # pausing for a frame is no top)
+    top = st.shot_high[holder] - st.shot_low[holder] >= s.shot_lift_m and height <= st.shot_high[holder] - SHOT_TOP_DROP_M
+    return bool(top or not net or clock >= s.shot_window_s or (height >= s.shot_release_height and rising > 0.0))
 
 
 def _pull(grip: float) -> float:

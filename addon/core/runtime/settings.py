@@ -52,8 +52,12 @@ class ControllerSettings:
     ball_weight_min: float = 0.05  # the network's ball weight below which it has let the ball go
     catch_radius: float = 0.35  # palm to ball centre for a catch
     catch_delay_s: float = 0.5  # no catch this soon after a release
-    shot_windup_s: float = 0.5  # shoot held this long releases the ball ...
-    shot_release_height: float = 1.9  # ... or the ball rising above this height does
+    # A shoot press arms a shot for shot_window_s: the ball leaves at the top of the lift (risen
+    # shot_lift_m since the press, no longer rising), when the network lets go, rising above
+    # shot_release_height, or at the window's end.
+    shot_window_s: float = 1.2
+    shot_lift_m: float = 0.1
+    shot_release_height: float = 1.9
     torso_radius: float = 0.13  # capsule from the hips to the neck the ball cannot enter
     # Legs: capsules along the thigh (hip to knee) and the shin (knee to ankle) the ball cannot enter;
     # a ball pushed out has the part of its velocity into the leg reflected (times leg_restitution).

@@ -51,6 +51,9 @@ class CharacterState:
     ball_vel: np.ndarray  # (N, 3)
     since_release: np.ndarray  # (N,) seconds since the ball left the hands
     shoot_time: np.ndarray  # (N,) seconds shoot has been held (negative: this press has shot)
+    shot_clock: np.ndarray  # (N,) seconds since the press that armed a shot (negative: none armed)
+    shot_low: np.ndarray  # (N,) the held ball's lowest height since that press
+    shot_high: np.ndarray  # (N,) its highest since that lowest
     hand_weight: np.ndarray  # (N,) how much the character's hands hold its ball, 0 (free flight) .. 1
     hand_grip: np.ndarray  # (N, 2) how much each palm wants onto the ball's surface (the ball stage), 0 .. 1
     hand_reach: np.ndarray  # (N, 2) how much it is (the arm IK's weight, following hand_grip smoothly)
@@ -85,6 +88,7 @@ class CharacterState:
             phase_future=zeros((n, PHASE_KEYS, contacts, PHASE_PER_BONE)), posture=zeros((n, bones, POSTURE_PER_BONE)),
             local_rot=np.broadcast_to(quat.identity(), (n, joints, 4)).copy(), ball_free=zeros(n, dtype=bool),
             ball_pos=zeros((n, 3)), ball_vel=zeros((n, 3)), since_release=np.full(n, NEVER_S), shoot_time=zeros(n),
+            shot_clock=np.full(n, -1.0), shot_low=np.full(n, NEVER_S), shot_high=np.full(n, -NEVER_S),
             hand_weight=zeros(n), hand_grip=zeros((n, 2)), hand_reach=zeros((n, 2)), dribble_top=zeros(n), dribble_spot=zeros((n, 2)),
             contacts=zeros((n, contacts)), actions=zeros((n, labels)), lock_pos=zeros((n, 2, 3)),
             lock_weight=zeros((n, 2)), locked=zeros((n, 2), dtype=bool), unlocked_s=zeros((n, 2)), plant_weight=zeros((n, 2)), hip_need=np.full(n, -1e3), hip_drop=zeros(n),
