@@ -99,6 +99,34 @@ def test_a_ball_released_mid_air_with_no_hand_near_follows_a_parabola_and_bounce
     assert all(z[k] < s.ball_radius + 0.3 for k in low)  # no turn in mid-air
 
 
+@pytest.mark.parametrize("physics", [True, False])
+def test_a_held_ball_called_onto_the_floor_stays_under_the_palm(default, physics):
+    """The network's ball-floor contact while a palm holds the ball at waist height: with physics the
+    snap moves it at most hand_hold_m below the holding palm (further, it was dragged out of the hand
+    and left lying on the floor); without physics the reference's snap puts it on the floor."""
+    from types import SimpleNamespace
+
+    bundle, skeleton = default
+    s = ControllerSettings(free_ball_physics=physics)
+    c = Controller(bundle, skeleton, positions=[[0.0, 0.0, 0.0]], settings=s)
+    st = c.state
+    palms = np.array([[0.3, 0.25, 1.0], [0.3, -0.25, 0.9]])
+    held = palms[1] - [0.0, 0.0, s.ball_radius + ball_physics.PALM_GAP_M]
+    st.ball_pos[0], st.ball_vel[0], st.hand_weight[0], st.shot_clock[0] = held, 0.0, 1.0, -1.0
+    st.contacts[0] = 0.0
+    st.contacts[0, ball_physics.HAND_CONTACTS[1]] = 1.0
+    st.contacts[0, ball_physics.BALL_FLOOR_CONTACT] = 1.0  # the network calls the ball onto the floor
+    frame = SimpleNamespace(net=np.array([True]), net_pos=held[None].copy(), net_vel=np.zeros((1, 3)),
+                            palms=palms[None], facing=np.array([[1.0, 0.0]]), legs=None)
+    assert ball_physics._carry(st, s, frame, 0, 0, None)
+    below = palms[1, 2] - st.ball_pos[0, 2]
+    if physics:
+        assert below <= s.ball_radius + ball_physics.PALM_GAP_M + s.hand_hold_m + 1e-9
+        assert st.ball_pos[0, 2] > s.floor + s.ball_radius + 0.5
+    else:
+        assert st.ball_pos[0, 2] == pytest.approx(s.floor + s.ball_radius)
+
+
 # -- the ball and the legs ---------------------------------------------------------------------------------
 
 def test_a_ball_placed_inside_a_leg_capsule_is_pushed_out_and_its_velocity_reflected():

@@ -195,9 +195,14 @@ def _carry(st, s, frame: _Frame, row: int, holder: int, shared: SharedBall | Non
         side = frame.net_pos[holder] - palms
         on_palm = palms + side / np.maximum(length(side, True), 1e-9) * (s.ball_radius + PALM_GAP_M)
         goal = (grips[:, None] * on_palm).sum(axis=0) / grips.sum()
-    # Ball-floor snapping: the predicted ball-floor contact pulls a held ball to the floor.
+    # Ball-floor snapping: the predicted ball-floor contact pulls a held ball to the floor; with
+    # physics only as far as it stays under a holding palm (further, it left the hand lying on the
+    # floor with nothing to bring it back: the hand's push, once the grip lets go, takes it down).
     snap = smoothstep(st.contacts[holder, BALL_FLOOR_CONTACT] / s.ball_contact_threshold)
-    goal[2] += (s.floor + s.ball_radius - goal[2]) * snap
+    low = goal[2] + (s.floor + s.ball_radius - goal[2]) * snap
+    if s.free_ball_physics and grips.sum() > 0:
+        low = max(low, float(palms[grips > 0, 2].min()) - s.ball_radius - PALM_GAP_M - s.hand_hold_m)
+    goal[2] = min(goal[2], low) if snap > 0 else goal[2]
     pos[:] = pos + (goal - pos) * w
     vel[:] = (pos - start) / FRAME_S if s.free_ball_physics else frame.net_vel[holder]
     return True
