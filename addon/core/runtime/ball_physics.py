@@ -211,9 +211,10 @@ def _carry(st, s, frame: _Frame, row: int, holder: int, shared: SharedBall | Non
 def _shot_leaves(st, s, holder: int, height: float, rising: float, net: bool) -> bool:
     """Whether an armed shot (a shoot press within `shot_window_s`) leaves the hands this frame: at
     the top of the lift (the held ball has risen `shot_lift_m` above its lowest since the press and
-    come back down from its highest by SHOT_TOP_DROP_M), when the network lets the ball go, rising past `shot_release_height`, or at the
-    end of the window. A shooter releases at the top of the arms' extension, not when the button
-    says; the network's own lift comes after the press (the shoot label covers the gather)."""
+    come back down from its highest by SHOT_TOP_DROP_M), when the network lets the ball go, rising
+    past `shot_release_height`, or at the end of the window. A shooter releases at the top of the
+    arms' extension, not when the button says; the network's own lift comes after the press (the
+    shoot label covers the gather)."""
     clock = st.shot_clock[holder]
     if clock < 0.0:
         return False
@@ -221,7 +222,8 @@ def _shot_leaves(st, s, holder: int, height: float, rising: float, net: bool) ->
     st.shot_high[holder] = max(st.shot_high[holder], height) if height > st.shot_low[holder] else height
     # (past the top: come down a little from the highest point after the lift, so that a slow lift
     # pausing for a frame is no top)
-    top = st.shot_high[holder] - st.shot_low[holder] >= s.shot_lift_m and height <= st.shot_high[holder] - SHOT_TOP_DROP_M
+    high, low = st.shot_high[holder], st.shot_low[holder]
+    top = high - low >= s.shot_lift_m and height <= high - SHOT_TOP_DROP_M
     return bool(top or not net or clock >= s.shot_window_s or (height >= s.shot_release_height and rising > 0.0))
 
 
