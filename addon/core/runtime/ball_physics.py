@@ -202,7 +202,7 @@ def _carry(st, s, frame: _Frame, row: int, holder: int, shared: SharedBall | Non
     low = goal[2] + (s.floor + s.ball_radius - goal[2]) * snap
     if s.free_ball_physics and grips.sum() > 0:
         low = max(low, float(palms[grips > 0, 2].min()) - s.ball_radius - PALM_GAP_M - s.hand_hold_m)
-    goal[2] = min(goal[2], low) if snap > 0 else goal[2]
+    goal[2] = min(goal[2], low)
     pos[:] = pos + (goal - pos) * w
     vel[:] = (pos - start) / FRAME_S if s.free_ball_physics else frame.net_vel[holder]
     return True
@@ -214,7 +214,7 @@ def _shot_leaves(st, s, holder: int, height: float, rising: float, net: bool) ->
     come back down from its highest by SHOT_TOP_DROP_M), when the network lets the ball go, rising
     past `shot_release_height`, or at the end of the window. A shooter releases at the top of the
     arms' extension, not when the button says; the network's own lift comes after the press (the
-    shoot label covers the gather)."""
+    shoot label covers the gather). Tracks the lift in `shot_low` / `shot_high` as it goes."""
     clock = st.shot_clock[holder]
     if clock < 0.0:
         return False

@@ -197,7 +197,7 @@ class Controller:
         physics, s.free_ball_physics = s.free_ball_physics, False
         # ... and without a style: a styled warm-up can settle with the ball out of the hands, and the
         # take would start with it on the floor. The style fades in once the take starts.
-        self._warming_up, self._style_in = True, 0.0
+        self._warming_up = True
         try:
             for _ in range(int(round(s.warmup_s * FPS))):
                 self._tick(np.broadcast_to(NEUTRAL_VALUES, (n, len(NEUTRAL_VALUES))))
@@ -327,11 +327,10 @@ class Controller:
         active = [i for i, st in enumerate(self._styles) if not st.deterministic]
         if not active or self._warming_up:
             return
-        fade = self.settings.style_fade_in_s
-        self._style_in = min(self._style_in + FRAME_S / fade, 1.0) if fade > 0 else 1.0
+        fade = self.settings.style_fade_in_s  # (from the take's first frame: `frame` counts from 0 after the warm-up)
+        weight = float(smoothstep((self.frame + 1) * FRAME_S / fade)) if fade > 0 else 1.0
         block = self.layout.input("control")
         z = self.runtime.encode(x_norm[active, block])
-        weight = float(smoothstep(self._style_in))
         eps = np.stack([self.noise[i].sample(FRAME_S) * self._styles[i].amplitude * weight for i in active])
         eps = bound_noise(eps, self.bundle["control.latent_std"])
         change = self.runtime.decode(z + eps.astype(np.float32)) - self.runtime.decode(z)

@@ -53,7 +53,7 @@ class ControllerSettings:
     catch_radius: float = 0.35  # palm to ball centre for a catch
     catch_delay_s: float = 0.5  # no catch this soon after a release
     # A shoot press arms a shot for shot_window_s: the ball leaves at the top of the lift (risen
-    # shot_lift_m since the press, no longer rising), when the network lets go, rising above
+    # shot_lift_m since the press and on its way back down), when the network lets go, rising above
     # shot_release_height, or at the window's end.
     shot_window_s: float = 1.2
     shot_lift_m: float = 0.1
