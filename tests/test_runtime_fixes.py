@@ -99,6 +99,48 @@ def test_a_ball_released_mid_air_with_no_hand_near_follows_a_parabola_and_bounce
     assert all(z[k] < s.ball_radius + 0.3 for k in low)  # no turn in mid-air
 
 
+def test_only_a_gripping_palm_at_the_ball_touches_it():
+    s = ControllerSettings(hand_hold_m=0.04, hand_ik_max_m=0.1)
+    ball = np.array([0.0, 0.0, 1.0])
+
+    def palms(gap_left, gap_right):
+        return np.array([[s.ball_radius + gap_left, 0.0, 1.0], [-(s.ball_radius + gap_right), 0.0, 1.0]])
+
+    both = np.array([1.0, 1.0])
+    assert ball_physics._touching(s, palms(0.02, 0.5), both, ball) == pytest.approx(1.0)  # within hand_hold_m
+    assert ball_physics._touching(s, palms(0.14, 0.5), both, ball) == pytest.approx(0.0)  # hold + the arm's reach
+    assert ball_physics._touching(s, palms(0.09, 0.5), both, ball) == pytest.approx(0.5)  # halfway: smoothstep(0.5)
+    assert ball_physics._touching(s, palms(0.02, 0.5), np.array([0.0, 1.0]), ball) == pytest.approx(0.0)  # no grip
+
+
+@pytest.mark.parametrize("gap", [0.3, 0.0])
+def test_a_grip_whose_palm_is_out_of_the_arms_reach_leaves_the_ball_in_free_flight(default, gap):
+    """A predicted hand contact 0.3 m from the ball (inside hand_reach_m, where the arm reaches for
+    it) no longer pulls the ball: it flies on as a free ball this frame (the parabola's step exactly);
+    a palm at the ball does move it."""
+    from types import SimpleNamespace
+
+    bundle, skeleton = default
+    s = ControllerSettings(hand_ik_max_m=0.1)
+    c = Controller(bundle, skeleton, positions=[[0.0, 0.0, 0.0]], settings=s)
+    st = c.state
+    start, v0 = np.array([0.3, -0.25, 0.6]), np.array([0.2, 0.0, 1.5])
+    palms = np.array([[0.3, 0.5, 1.0], [0.3, -0.25, 0.6 + s.ball_radius + gap]])
+    st.ball_pos[0], st.ball_vel[0], st.hand_weight[0], st.shot_clock[0] = start, v0, 1.0, -1.0
+    st.contacts[0] = 0.0
+    st.contacts[0, ball_physics.HAND_CONTACTS[1]] = 1.0
+    frame = SimpleNamespace(net=np.array([True]), net_pos=start[None].copy(), net_vel=np.zeros((1, 3)),
+                            palms=palms[None], facing=np.array([[1.0, 0.0]]), legs=None)
+    assert ball_physics._carry(st, s, frame, 0, 0, None)
+    flight = start + (v0 - [0.0, 0.0, s.gravity * FRAME_S]) * FRAME_S
+    if gap > 0.0:
+        np.testing.assert_allclose(st.ball_pos[0], flight, atol=1e-12)
+    else:  # held: brought onto the palm (its surface PALM_GAP_M under it), not where it would fly
+        assert np.linalg.norm(st.ball_pos[0] - flight) > 0.01
+        assert np.linalg.norm(st.ball_pos[0] - palms[1]) == pytest.approx(s.ball_radius + ball_physics.PALM_GAP_M,
+                                                                          abs=0.02)
+
+
 @pytest.mark.parametrize("physics", [True, False])
 def test_a_held_ball_called_onto_the_floor_stays_under_the_palm(default, physics):
     """The network's ball-floor contact while a palm holds the ball at waist height: with physics the

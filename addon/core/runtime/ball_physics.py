@@ -3,8 +3,9 @@ own ball and for one ball shared by all characters, through one path.
 
 A ball obeys physics unless a hand is on it. A ball under a character's control follows its
 holder's network ball (w * position / w) only as far as a palm predicting hand contact is within
-`hand_reach_m` of its surface (`hand_grip`); otherwise it flies like a free ball: gravity, floor
-bounces with `restitution`, no turn in mid-air. A dribbling push (the hand letting go of a ball
+`hand_reach_m` of its surface (`hand_grip`: the arm reaches for it) and the palm is at it (within
+`hand_hold_m` + the arm's reach `hand_ik_max_m`, `_touching`); otherwise it flies like a free ball:
+gravity, floor bounces with `restitution`, no turn in mid-air. A dribbling push (the hand letting go of a ball
 moving down) is given the downward speed whose bounce brings the ball back up to the hand that
 pushed it (`dribble_release_speed`), aimed where the hand will be and clear of the legs, as a
 player's push does. A shot releases it into a
@@ -186,6 +187,8 @@ def _carry(st, s, frame: _Frame, row: int, holder: int, shared: SharedBall | Non
         side = int(np.argmin(length(frame.palms[holder] - pos)))
         dribble_push(st, s, row, holder, side, frame.legs)
     start = pos.copy()
+    if s.free_ball_physics:  # only a palm at the ball moves it (a hand reaching for it does not yet)
+        w *= _touching(s, palms, grips, pos)
     if not ballistic_held(st, s, row, w):
         return True
     # Held: the ball rides on the holding palms, on the side of them the network has its ball, as
@@ -225,6 +228,16 @@ def _shot_leaves(st, s, holder: int, height: float, rising: float, net: bool) ->
     high, low = st.shot_high[holder], st.shot_low[holder]
     top = high - low >= s.shot_lift_m and height <= high - SHOT_TOP_DROP_M
     return bool(top or not net or clock >= s.shot_window_s or (height >= s.shot_release_height and rising > 0.0))
+
+
+def _touching(s, palms: np.ndarray, grips: np.ndarray, ball: np.ndarray) -> float:
+    """How much a gripping palm is at the ball, 0..1: full within `hand_hold_m` of its surface, none
+    from `hand_hold_m + hand_ik_max_m` on (the farthest the arm's IK brings a palm onto the ball).
+    A grip whose palm is farther reaches for the ball but does not move it: a ball moved by a hand
+    30 cm away stops and turns in mid-air."""
+    gap = length(palms - ball) - s.ball_radius
+    near = smoothstep((s.hand_hold_m + s.hand_ik_max_m - gap) / max(s.hand_ik_max_m, 1e-6))
+    return float(np.max(np.where(grips > 0.0, near, 0.0)))
 
 
 def _pull(grip: float) -> float:

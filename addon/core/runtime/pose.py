@@ -107,8 +107,8 @@ def palms(rig: Rig, g_rot, g_pos) -> np.ndarray:
 def hands_to_ball(state, rig: Rig, settings) -> bool:
     """The hands holding the ball (`state.hand_grip`, set by the ball stage) are guided onto its
     surface by the arm's two-bone IK, by their grip (followed at most over `hand_ik_blend_s`, and by
-    at most `hand_ik_max_m`, so an arm never snaps or lunges; the hand keeps its world rotation), so
-    a hand that moves the ball touches it.
+    at most `hand_ik_max_m`, so an arm reaches over a few frames, never snaps; the hand keeps its
+    world rotation), so a hand that moves the ball touches it.
     Returns whether an arm changed (state's pose updated)."""
     st = state
     rise = FRAME_S / max(settings.hand_ik_blend_s, 1e-6)
@@ -132,7 +132,7 @@ def hands_to_ball(state, rig: Rig, settings) -> bool:
         wrist = g_pos[:, hand]
         move = surface - palm[:, side]
         size = np.linalg.norm(move, axis=-1, keepdims=True)
-        move = move * np.minimum(1.0, settings.hand_ik_max_m / np.maximum(size, 1e-9))  # a nudge, not a lunge
+        move = move * np.minimum(1.0, settings.hand_ik_max_m / np.maximum(size, 1e-9))  # (the reach: no further)
         goal = wrist + move * w[:, None]
         elbow, swing = two_bone_ik(g_pos[:, upper], g_pos[:, middle], wrist, goal, left)
         rows = (w > 0)[:, None]

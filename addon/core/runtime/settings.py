@@ -70,7 +70,9 @@ class ControllerSettings:
     hand_hold_m: float = 0.04
     hand_reach_m: float = 0.55
     grip_blend_s: float = 0.12
-    hand_ik_max_m: float = 0.1  # ... and moves the palm at most this far (the ball comes the rest of the way)
+    # The arm IK onto the ball moves the palm at most this far; only a palm within hand_hold_m + this of the surface
+    # moves the ball (nearer, the arm brings it on; farther, the hand reaches and the ball flies on)
+    hand_ik_max_m: float = 0.4
     hand_ik_blend_s: float = 0.2  # the arm IK onto a held ball follows the grip at most this fast (0 to 1)
     free_ball_physics: bool = True  # False: a controlled ball follows the network wherever the hands are
     # A dribbling push is as fast as the bounce back up to the hand needs, and aimed clear of the legs;
