@@ -113,13 +113,20 @@ def test_only_a_gripping_palm_at_the_ball_touches_it():
     assert ball_physics._touching(s, palms(0.02, 0.5), np.array([0.0, 1.0]), ball) == pytest.approx(0.0)  # no grip
 
 
+def _carry_frame(palms, net_pos):
+    """What `_carry` reads of one frame, for one character: its palms, its network's ball (known, at
+    rest), facing +x, no legs."""
+    from types import SimpleNamespace
+    return SimpleNamespace(net=np.array([True]), net_pos=np.asarray(net_pos, dtype=float)[None].copy(),
+                           net_vel=np.zeros((1, 3)), palms=np.asarray(palms)[None], facing=np.array([[1.0, 0.0]]),
+                           legs=None)
+
+
 @pytest.mark.parametrize("gap", [0.3, 0.0])
 def test_a_grip_whose_palm_is_out_of_the_arms_reach_leaves_the_ball_in_free_flight(default, gap):
     """A predicted hand contact 0.3 m from the ball (inside hand_reach_m, where the arm reaches for
     it) no longer pulls the ball: it flies on as a free ball this frame (the parabola's step exactly);
     a palm at the ball does move it."""
-    from types import SimpleNamespace
-
     bundle, skeleton = default
     s = ControllerSettings(hand_ik_max_m=0.1)
     c = Controller(bundle, skeleton, positions=[[0.0, 0.0, 0.0]], settings=s)
@@ -129,9 +136,7 @@ def test_a_grip_whose_palm_is_out_of_the_arms_reach_leaves_the_ball_in_free_flig
     st.ball_pos[0], st.ball_vel[0], st.hand_weight[0], st.shot_clock[0] = start, v0, 1.0, -1.0
     st.contacts[0] = 0.0
     st.contacts[0, ball_physics.HAND_CONTACTS[1]] = 1.0
-    frame = SimpleNamespace(net=np.array([True]), net_pos=start[None].copy(), net_vel=np.zeros((1, 3)),
-                            palms=palms[None], facing=np.array([[1.0, 0.0]]), legs=None)
-    assert ball_physics._carry(st, s, frame, 0, 0, None)
+    assert ball_physics._carry(st, s, _carry_frame(palms, start), 0, 0, None)
     flight = start + (v0 - [0.0, 0.0, s.gravity * FRAME_S]) * FRAME_S
     if gap > 0.0:
         np.testing.assert_allclose(st.ball_pos[0], flight, atol=1e-12)
@@ -146,8 +151,6 @@ def test_a_held_ball_called_onto_the_floor_stays_under_the_palm(default, physics
     """The network's ball-floor contact while a palm holds the ball at waist height: with physics the
     snap moves it at most hand_hold_m below the holding palm (further, it was dragged out of the hand
     and left lying on the floor); without physics the reference's snap puts it on the floor."""
-    from types import SimpleNamespace
-
     bundle, skeleton = default
     s = ControllerSettings(free_ball_physics=physics)
     c = Controller(bundle, skeleton, positions=[[0.0, 0.0, 0.0]], settings=s)
@@ -158,9 +161,7 @@ def test_a_held_ball_called_onto_the_floor_stays_under_the_palm(default, physics
     st.contacts[0] = 0.0
     st.contacts[0, ball_physics.HAND_CONTACTS[1]] = 1.0
     st.contacts[0, ball_physics.BALL_FLOOR_CONTACT] = 1.0  # the network calls the ball onto the floor
-    frame = SimpleNamespace(net=np.array([True]), net_pos=held[None].copy(), net_vel=np.zeros((1, 3)),
-                            palms=palms[None], facing=np.array([[1.0, 0.0]]), legs=None)
-    assert ball_physics._carry(st, s, frame, 0, 0, None)
+    assert ball_physics._carry(st, s, _carry_frame(palms, held), 0, 0, None)
     below = palms[1, 2] - st.ball_pos[0, 2]
     if physics:
         assert below <= s.ball_radius + ball_physics.PALM_GAP_M + s.hand_hold_m + 1e-9

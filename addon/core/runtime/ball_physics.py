@@ -1,21 +1,20 @@
 """Ball stage: the network's ball, shots, drops, catches, bounces and steals, for a character's
 own ball and for one ball shared by all characters, through one path.
 
-A ball obeys physics unless a hand is on it. A ball under a character's control follows its
-holder's network ball (w * position / w) only as far as a palm predicting hand contact is within
+A ball obeys physics unless a hand is on it. A ball under a character's control follows its holder's
+network ball (w * position / w) only as far as a palm predicting hand contact is within
 `hand_reach_m` of its surface (`hand_grip`: the arm reaches for it) and the palm is at it (within
 `hand_hold_m` + the arm's reach `hand_ik_max_m`, `_touching`); otherwise it flies like a free ball:
-gravity, floor bounces with `restitution`, no turn in mid-air. A dribbling push (the hand letting go of a ball
-moving down) is given the downward speed whose bounce brings the ball back up to the hand that
-pushed it (`dribble_release_speed`), aimed where the hand will be and clear of the legs, as a
-player's push does. A shot releases it into a
-ballistic flight (`shot_velocity`); when the network lets go it drops with its last velocity; a
-free ball bounces and rolls, and is caught by a character predicting hand contact near it. Never
-below the floor (z >= radius), never inside a torso (a capsule from the hips to the neck) and
-never inside a leg (capsules along the thighs and shins, `push_out_of_legs`): pushed out, its
-velocity into the body reflected. With a shared ball the others defend: a
-stealing palm within the catch radius takes it, and it goes from that palm to the stealer's
-network ball over `handover_s`.
+gravity, floor bounces with `restitution`, no turn in mid-air. A dribbling push (the hand letting go
+of a ball moving down) is given the downward speed whose bounce brings the ball back up to the hand
+that pushed it (`dribble_release_speed`), aimed where the hand will be and clear of the legs, as a
+player's push does. A shot releases it into a ballistic flight (`shot_velocity`); when the network
+lets go it drops with its last velocity; a free ball bounces and rolls, and is caught by a character
+predicting hand contact near it. Never below the floor (z >= radius), never inside a torso (a
+capsule from the hips to the neck) and never inside a leg (capsules along the thighs and shins,
+`push_out_of_legs`): pushed out, its velocity into the body reflected. With a shared ball the others
+defend: a stealing palm within the catch radius takes it, and it goes from that palm to the
+stealer's network ball over `handover_s`.
 """
 from __future__ import annotations
 
@@ -235,8 +234,7 @@ def _touching(s, palms: np.ndarray, grips: np.ndarray, ball: np.ndarray) -> floa
     from `hand_hold_m + hand_ik_max_m` on (the farthest the arm's IK brings a palm onto the ball).
     A grip whose palm is farther reaches for the ball but does not move it: a ball moved by a hand
     30 cm away stops and turns in mid-air."""
-    gap = length(palms - ball) - s.ball_radius
-    near = smoothstep((s.hand_hold_m + s.hand_ik_max_m - gap) / max(s.hand_ik_max_m, 1e-6))
+    near = palm_nearness(s, palms, ball, s.hand_hold_m + s.hand_ik_max_m)
     return float(np.max(np.where(grips > 0.0, near, 0.0)))
 
 
@@ -260,10 +258,15 @@ def hand_grips(s, palms: np.ndarray, contact: np.ndarray, ball: np.ndarray) -> n
     """(..., 2) how much each hand holds a ball, 0..1: its palm's (palms (..., 2, 3)) nearness to the
     ball's surface (1 within `hand_hold_m`, 0 from `hand_reach_m` on) times its predicted hand
     contact (contact (..., 2), 0..1; full from `contact_threshold` on)."""
-    gap = length(palms - np.asarray(ball)[..., None, :]) - s.ball_radius
-    span = max(s.hand_reach_m - s.hand_hold_m, 1e-6)
     touching = smoothstep(np.asarray(contact) / max(s.contact_threshold, 1e-6))
-    return smoothstep((s.hand_reach_m - gap) / span) * touching
+    return palm_nearness(s, palms, ball, s.hand_reach_m) * touching
+
+
+def palm_nearness(s, palms: np.ndarray, ball: np.ndarray, far: float) -> np.ndarray:
+    """(..., 2) each palm's (palms (..., 2, 3)) nearness to the ball's surface, 0..1: 1 within
+    `hand_hold_m`, 0 from `far` on, smooth between."""
+    gap = length(palms - np.asarray(ball)[..., None, :]) - s.ball_radius
+    return smoothstep((far - gap) / max(far - s.hand_hold_m, 1e-6))
 
 
 def dribble_push(st, s, row: int, holder: int, side: int, legs=None) -> None:

@@ -70,8 +70,8 @@ class ControllerSettings:
     hand_hold_m: float = 0.04
     hand_reach_m: float = 0.55
     grip_blend_s: float = 0.12
-    # The arm IK onto the ball moves the palm at most this far; only a palm within hand_hold_m + this of the surface
-    # moves the ball (nearer, the arm brings it on; farther, the hand reaches and the ball flies on)
+    # The arm IK onto the ball moves the palm at most this far; only a palm within hand_hold_m + this
+    # of its surface moves the ball (nearer, the arm brings it on; farther, it reaches, the ball flies on)
     hand_ik_max_m: float = 0.4
     hand_ik_blend_s: float = 0.2  # the arm IK onto a held ball follows the grip at most this fast (0 to 1)
     free_ball_physics: bool = True  # False: a controlled ball follows the network wherever the hands are
