@@ -19,7 +19,7 @@ from addon.core.runtime import ball_physics
 from addon.core.runtime.ball_physics import (dribble_release_speed, hand_grips, leg_capsules, out_of_capsule,
                                               push_out_of_legs)
 from addon.core.runtime.controller import Controller, track_facing_lag
-from addon.core.runtime.foot_ik import FootSoles, foot_soles
+from addon.core.runtime.foot_ik import FootSoles, foot_soles, lock_feet
 from addon.core.runtime.settings import ControllerSettings
 from addon.core.runtime.state import CharacterState
 from addon.core.runtime.vectors import wrap
@@ -302,7 +302,7 @@ def test_a_planted_foot_lowest_point_is_on_its_floor(default, hip_drop):
     raw = Controller(bundle, skeleton, positions=[[0.0, 0.0, 0.0]], settings=ControllerSettings(foot_ik=False))
     soles, on_floor, planted, own = foot_soles(c.rig), 0, [], []
     upper, _, ankle = c.rig.leg_chains.T
-    for f in range(150):
+    for f in range(240):  # (8 s: the steps of a lock the body leaves plant nothing, so the walk is long)
         controls = {"move_x": 0.7 if f > 20 else 0.0}
         c.step(FRAME_S, controls)
         raw.step(FRAME_S, controls)
@@ -337,3 +337,67 @@ def test_the_hand_meets_the_ball_at_the_top_of_each_bounce(default, preset, gap_
     assert m["apex_gap_cm"] < gap_cm
     assert m["midair_reversals"] == 0
     assert m["ball_in_leg_pct"] < 2.0
+
+
+def _turn_with_and_without_ik(bundle, skeleton, monkeypatch, seconds=6.0):
+    """The shipped turn preset's first `seconds`, with foot IK and without: per frame the state's
+    locks, the feet, and the network's toes the IK was given (recorded by wrapping the real
+    `lock_feet`; the runs drift apart by a few cm as the ball meets the IK'd legs)."""
+    from addon.core.runtime import pose
+
+    given = []
+
+    def recording(st, rig, s, g_rot, g_pos, toes):
+        given.append(toes[0, rig.leg_sides].copy())
+        return lock_feet(st, rig, s, g_rot, g_pos, toes)
+
+    values = load_control_preset("turn").frames(FPS, seconds)
+    c = Controller(bundle, skeleton, positions=[[0.0, 0.0, 0.0]])
+    raw = Controller(bundle, skeleton, positions=[[0.0, 0.0, 0.0]], settings=ControllerSettings(foot_ik=False))
+    monkeypatch.setattr(pose, "lock_feet", recording)
+    soles, rows = foot_soles(c.rig), []
+    for v in values:
+        feet = c.step(FRAME_S, v)[0].feet
+        raw_feet = raw.step(FRAME_S, v)[0].feet
+        st = c.state
+        stepping = (st.contacts[0, c.rig.leg_sides] > c.settings.contact_threshold) & ~st.locked[0]
+        rows.append(dict(feet=feet, raw=raw_feet, toes=given[-1], locked=st.locked[0].copy(), stepping=stepping,
+                         w=st.lock_weight[0].copy(), lock=st.lock_pos[0].copy(), pivot=st.pivot_weight[0],
+                         lowest=soles.lowest(st.g_rot, st.g_pos)[0]))
+    return c, {k: np.array([r[k] for r in rows]) for k in rows[0]}
+
+
+def test_a_lock_the_body_leaves_steps_and_a_released_foot_swings_above_the_floor(default, monkeypatch):
+    """The turn (a lunging, crouched dribble whose network keeps a contact on while its toe slides):
+    a lock never follows the network's toe along the floor; once the toe is lock_max_offset_m
+    away the foot steps (lets go, swings after it, locks again under it), and every release lifts the
+    foot's lowest sole point on an arc above the floor (4 peak u (1 - u), u the release's progress) while
+    it travels, so a locked toe stands still and a released one is in the air. Before, the lock moved
+    in 45 % of its 230 locked frames (sliding with the toe) and releases dragged the foot along the
+    floor at up to 7 m/s: skating (each foot's own floor) 0.88 m/s, 3.3x the network's own without
+    locks (0.27); now 0.19."""
+    from addon.core.evaluation import metrics
+    bundle, skeleton = default
+    c, r = _turn_with_and_without_ik(bundle, skeleton, monkeypatch)
+    s = c.settings
+    held = r["locked"][1:] & r["locked"][:-1] & (r["pivot"][1:, None] == 0)
+    moved = np.linalg.norm(np.diff(r["lock"][..., :2], axis=0), axis=-1)
+    assert held.sum() > 100
+    # a lock moves only where the leg cannot hold it (over-extension), never with the toe: rare
+    print(f"locked frames {held.sum()}, the lock moved in {(moved[held] > 1e-6).mean():.1%}; releases {(~r['locked'] & (r['w'] > 0)).sum()}")
+    assert (moved[held] > 1e-6).mean() < 0.1
+    assert r["stepping"].any()  # the turn does step (a contact on, the foot not locked)
+    releasing = ~r["locked"] & (r["w"] > 0) & (r["w"] < 1)
+    u = 1.0 - r["w"]
+    far = np.linalg.norm(r["lock"][..., :2] - r["toes"][..., :2], axis=-1)
+    peak = np.minimum(s.release_lift_per_m * far, s.release_lift_max_m)
+    arc = 4 * peak * u * (1 - u)
+    assert releasing.sum() > 20
+    below = s.floor + arc[releasing] - r["lowest"][releasing]
+    print(f"release frames: {releasing.sum()}, the foot at most {1000 * below.max():.2f} mm under its arc")
+    assert below.max() < 1e-4
+    heights = r["feet"][..., 2] - s.floor
+    own = metrics.skating(r["feet"], heights, FPS)
+    network = metrics.skating(r["raw"], r["raw"][..., 2] - s.floor, FPS)
+    print(f"turn skating (each foot's own floor): {own:.3f} m/s with the locks, the network's own {network:.3f}")
+    assert own < 0.8 * network

@@ -137,13 +137,20 @@ def lock_feet(st, rig, s, g_rot, g_pos, toes) -> bool:
     network gave them, so a heel still lifts and rolls over the locked toe. Planting (the foot
     brought down onto the floor) blends in over `lock_blend_in_s` and, letting go, out over
     `plant_release_s`, so a lock never pops; a foot the leg cannot reach down to is planted as
-    low as it reaches (the lock does not slide for it). A lock the leg cannot hold without stretching beyond `max_leg_extension` slides
-    just enough. Returns whether a leg changed."""
+    low as it reaches (the lock does not slide for it). A lock the leg cannot hold without
+    stretching beyond `max_leg_extension` slides just enough; one the network's toe has left
+    `lock_max_offset_m` behind steps (lets go and locks afresh under the toe). Letting go, the foot
+    swings back to the network's toe on an arc above the floor. Returns whether a leg changed."""
     sides = rig.leg_sides
     if not len(sides):
         return False
     upper, middle, end = rig.leg_chains.T  # (S,) joint indices per side
     on = st.contacts[:, sides] > s.contact_threshold  # (N, S)
+    # A contact during a release (a step, below, or a contact back on before the foot has swung to
+    # the network's toe) waits for the release to end: the foot locks afresh under the toe, never
+    # mid-swing (that dropped the lifted foot onto the floor in one frame).
+    stepping = on & ~st.locked[:, sides] & (st.lock_weight[:, sides] > 0)
+    on &= ~stepping
     right = np.zeros((len(g_rot), 3))
     np.sin(st.root_yaw, out=right[:, 0])
     right[:, 1] = -np.cos(st.root_yaw)
@@ -153,9 +160,17 @@ def lock_feet(st, rig, s, g_rot, g_pos, toes) -> bool:
     lock_pos = st.lock_pos[:, sides]
     previous = st.lock_weight[:, sides]
     start = on & ~st.locked[:, sides]
-    if start.any():  # a new lock starts where the toe is shown (still blending out of an old lock: there)
-        shown = toe + (lock_pos - toe) * previous[..., None]
-        lock_pos[..., :2] = np.where(start[..., None], shown[..., :2], lock_pos[..., :2])
+    if start.any():  # a new lock starts where the toe is shown (a release is over first: under the toe)
+        lock_pos[..., :2] = np.where(start[..., None], toe[..., :2], lock_pos[..., :2])
+    # A lock the network's toe has left lock_max_offset_m behind (the body moved on while the contact
+    # stays predicted) steps: it lets go and the foot swings after the toe (the release below), and
+    # locks afresh under it. A spin's pivot foot slides instead: the body turns about it.
+    offset = lock_pos[..., :2] - toe[..., :2]
+    far = np.sqrt(np.add.reduce(offset * offset, axis=-1))
+    pivot = (st.pivot_side[:, None] == sides[None]) & (st.pivot_weight[:, None] > 0)
+    step = on & ~start & ~pivot & (far > s.lock_max_offset_m)
+    stepping |= step
+    on &= ~step
     # (the height the network has the toe at while locked: letting go, its lift from there releases the lock)
     lock_pos[..., 2] = np.where(on, toe[..., 2], lock_pos[..., 2])
     st.locked[:, sides] = on
@@ -164,9 +179,7 @@ def lock_feet(st, rig, s, g_rot, g_pos, toes) -> bool:
                  0.0, 1.0)
     st.plant_weight[:, sides] = plant
     grow = on
-    # The lock slides after the network's toe once it is lock_max_offset_m away on the floor.
-    offset = lock_pos[..., :2] - toe[..., :2]
-    far = np.sqrt(np.add.reduce(offset * offset, axis=-1))
+    # A pivot's lock slides after the network's toe once it is lock_max_offset_m away on the floor.
     sliding = grow & (far > s.lock_max_offset_m)
     if sliding.any():  # (no slide: nothing to subtract)
         pull = np.where(sliding, 1.0 - s.lock_max_offset_m / np.maximum(far, 1e-9), 0.0)
@@ -178,6 +191,8 @@ def lock_feet(st, rig, s, g_rot, g_pos, toes) -> bool:
     lifted = 1.0 - smoothstep((toe[..., 2] - lock_pos[..., 2]) / s.lock_lift_m)
     release = np.minimum(previous, np.maximum(previous - FRAME_S / s.lock_blend_out_s, lifted))
     release = np.minimum(release, clip(1.0 - unlocked / s.lock_hold_s, 0.0, 1.0))
+    # A step is over in step_s (the toe it swings after stays on the floor: nothing else ends it sooner).
+    release = np.where(stepping, np.minimum(release, previous - FRAME_S / max(s.step_s, 1e-6)), release)
     # A lock starts where the toe is shown, so it holds at once (no blend in, no jump).
     w = np.where(grow, 1.0, release)
     st.lock_weight[:, sides] = w
@@ -187,6 +202,14 @@ def lock_feet(st, rig, s, g_rot, g_pos, toes) -> bool:
     # lifts as the network lifts it: the weights fade); whatever the weights, no sole point below it.
     down = drop * smoothstep(np.minimum(plant, w))
     target[..., 2] = np.maximum(toe[..., 2] - down, toe[..., 2] - drop)
+    # Letting go, the foot swings back to the network's toe on an arc (its lowest sole point at least
+    # `arc` above the floor, highest mid-way), so a toe the network leaves low does not slide on the floor.
+    releasing = ~grow & (w > 0) & (w < 1)
+    if releasing.any():
+        u = 1.0 - w
+        peak = np.minimum(s.release_lift_per_m * far, s.release_lift_max_m)
+        arc = np.where(releasing, 4.0 * peak * u * (1.0 - u), 0.0)
+        target[..., 2] = np.maximum(target[..., 2], toe[..., 2] - drop + arc)
     # Pivoting on the other foot in a spin: this one swings round, lifted off the floor.
     swing = (st.pivot_side[:, None] >= 0) & (st.pivot_side[:, None] != sides[None])
     moving = (w > 0) | (drop < 0)

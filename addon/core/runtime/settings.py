@@ -44,8 +44,15 @@ class ControllerSettings:
     hip_drop_speed: float = 0.1
     max_leg_extension: float = 0.975  # of the leg's length (the network's own legs: 99 % below 0.975)
     # A lock never holds the toe farther than this (on the floor) from where the network puts it: a
-    # contact predicted on for too long otherwise drags a leg far behind a moving body.
+    # contact predicted on for too long otherwise drags a leg far behind a moving body. Past it the
+    # foot steps (lets go and swings after the network's toe; a spin's pivot foot slides instead).
     lock_max_offset_m: float = 0.12
+    step_s: float = 0.2  # ... over this
+    # Letting go, a foot the network does not lift is lifted on an arc as it travels back to the
+    # network's toe (its lowest sole point mid-way at least release_lift_per_m times the distance up,
+    # at most release_lift_max_m), so a released foot swings through the air, not along the floor.
+    release_lift_per_m: float = 0.15
+    release_lift_max_m: float = 0.12
     ball_radius: float = BALL_RADIUS_M
     restitution: float = 0.85
     gravity: float = GRAVITY
