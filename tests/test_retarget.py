@@ -218,11 +218,19 @@ def test_a_taller_foot_keeps_its_sole_and_skates_no_more_than_the_source(showcas
 
 def test_foot_weight_blends_contacts_and_the_floor():
     """1 planted and near the floor, 0 high in the air, smoothsteps between (the height band, and FOOT_BLEND_S
-    either side of a contact)."""
-    from addon.core.retarget import FOOT_BLEND_S, FOOT_NEAR_M, _foot_weight
+    either side of a contact), then eased over FOOT_EASE_S: the largest within +-n frames, averaged over +-n
+    (scipy's filters as the reference); never below the raw weight, and a change spread over 2n + 1 frames."""
+    from scipy.ndimage import maximum_filter1d, uniform_filter1d
+
+    from addon.core.retarget import FOOT_BLEND_S, FOOT_EASE_S, FOOT_NEAR_M, _foot_weight
 
     fps = 30.0
     frames = 61
+    n = int(round(FOOT_EASE_S * fps / 2))
+
+    def eased(w):
+        return uniform_filter1d(maximum_filter1d(w, 2 * n + 1, mode="nearest"), 2 * n + 1, mode="nearest")
+
     planted = np.zeros(frames, dtype=bool)
     planted[30] = True
     high = np.full(frames, 1.0)
@@ -230,15 +238,19 @@ def test_foot_weight_blends_contacts_and_the_floor():
     blend = FOOT_BLEND_S * fps
     gap = np.abs(np.arange(frames) - 30) / blend
     x = np.clip(gap, 0.0, 1.0)
-    np.testing.assert_allclose(weight, 1.0 - x * x * (3.0 - 2.0 * x), atol=1e-12)
-    assert weight[30] == 1.0 and weight[0] == 0.0
+    raw = 1.0 - x * x * (3.0 - 2.0 * x)
+    np.testing.assert_allclose(weight, eased(raw), atol=1e-12)
+    assert (weight >= raw - 1e-12).all() and weight[30] == 1.0 and weight[0] == 0.0
     low, top = FOOT_NEAR_M
     heights = np.linspace(0.0, 0.2, frames)
     t = np.clip((heights - low) / (top - low), 0.0, 1.0)
-    np.testing.assert_allclose(_foot_weight(np.zeros(frames, dtype=bool), heights, fps), 1.0 - t * t * (3.0 - 2.0 * t),
-                               atol=1e-12)
-    np.testing.assert_allclose(_foot_weight(planted, heights, fps),
-                               np.maximum(weight, 1.0 - t * t * (3.0 - 2.0 * t)), atol=1e-12)
+    band = 1.0 - t * t * (3.0 - 2.0 * t)
+    np.testing.assert_allclose(_foot_weight(np.zeros(frames, dtype=bool), heights, fps), eased(band), atol=1e-12)
+    np.testing.assert_allclose(_foot_weight(planted, heights, fps), eased(np.maximum(raw, band)), atol=1e-12)
+    # A one-frame hop out of the band (the sole 20 cm up in frame 30 only): the foot keeps following.
+    hop = np.zeros(frames)
+    hop[30] = 0.2
+    assert _foot_weight(np.zeros(frames, dtype=bool), hop, fps).min() == 1.0
 
 
 def test_bad_targets_name_what_is_missing(showcase):

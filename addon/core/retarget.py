@@ -36,6 +36,7 @@ from __future__ import annotations
 from dataclasses import dataclass, replace
 
 import numpy as np
+from numpy.lib.stride_tricks import sliding_window_view
 
 from . import quat
 from .ball import BALL_RADIUS_M
@@ -52,6 +53,7 @@ CONTACT_ON = 0.5  # a contact value above this is a planted foot / a hand on the
 MAX_LEG_RATIO = 3.0  # legs 3 times longer or shorter: different units, not a different body
 FOOT_BLEND_S = 0.2  # a foot's pin fades in and out over this around each contact
 FOOT_NEAR_M = (0.04, 0.12)  # the source's sole this high: its foot end followed fully / not at all
+FOOT_EASE_S = 0.2  # ... and that weight eased over this, so a quick step does not pop the foot
 IK_TOLERANCE_M = 1e-6  # an IK goal this close to the chain's end is left alone
 BALL_BLEND_S = 0.2  # a held ball the hand cannot reach moves onto the palm, faded in / out over this
 ROOT_YAW_SMOOTHING_S = 0.25  # root motion: the facing through a Gaussian of this sigma (seconds)
@@ -554,14 +556,26 @@ def _nearest_on(mask: np.ndarray) -> np.ndarray:
 def _foot_weight(planted: np.ndarray, sole: np.ndarray, fps: float) -> np.ndarray:
     """(F,) how far a foot end follows the source's: 1 in its planted frames (`planted` (F,)) and where the
     source's sole (`sole` (F,), its height above the floor) is within FOOT_NEAR_M[0] of the floor, 0 above
-    FOOT_NEAR_M[1]; a smoothstep between; faded in and out over FOOT_BLEND_S around each contact."""
+    FOOT_NEAR_M[1]; a smoothstep between; faded in and out over FOOT_BLEND_S around each contact. Then
+    eased in time (`_eased`): a foot that lifts and sets down within a few frames (a quick step) would
+    otherwise swing the weight, and the foot with it, through the whole band in a frame or two."""
     low, high = FOOT_NEAR_M
     near = 1.0 - smoothstep((sole - low) / (high - low))
     if not planted.any():
-        return near
+        return _eased(near, fps)
     gap = np.abs(_nearest_on(planted) - np.arange(len(planted)))  # frames to the nearest planted one
     contact = 1.0 - smoothstep(gap / max(FOOT_BLEND_S * fps, 1.0))
-    return np.maximum(near, contact)
+    return _eased(np.maximum(near, contact), fps)
+
+
+def _eased(weight: np.ndarray, fps: float) -> np.ndarray:
+    """(F,) `weight` spread over FOOT_EASE_S: the largest within +-n frames, then the mean over +-n (a
+    change takes 2n + 1 frames). Never below `weight`: every value in a frame's window is at least its own."""
+    n = max(int(round(FOOT_EASE_S * fps / 2)), 1)
+    if len(weight) < 2:
+        return weight
+    wide = sliding_window_view(np.pad(weight, n, mode="edge"), 2 * n + 1).max(axis=1)
+    return sliding_window_view(np.pad(wide, n, mode="edge"), 2 * n + 1).mean(axis=1)
 
 
 def _reach(w, pos, chain, goal, on, bend_axis) -> bool:
