@@ -571,9 +571,9 @@ def _foot_weight(planted: np.ndarray, sole: np.ndarray, fps: float) -> np.ndarra
 def _eased(weight: np.ndarray, fps: float) -> np.ndarray:
     """(F,) `weight` spread over FOOT_EASE_S: the largest within +-n frames, then the mean over +-n (a
     change takes 2n + 1 frames). Never below `weight`: every value in a frame's window is at least its own."""
-    n = max(int(round(FOOT_EASE_S * fps / 2)), 1)
-    if len(weight) < 2:
+    if not len(weight):  # (np.pad cannot edge-pad an empty track)
         return weight
+    n = max(int(round(FOOT_EASE_S * fps / 2)), 1)
     wide = sliding_window_view(np.pad(weight, n, mode="edge"), 2 * n + 1).max(axis=1)
     return sliding_window_view(np.pad(wide, n, mode="edge"), 2 * n + 1).mean(axis=1)
 

@@ -47,7 +47,7 @@ class ControllerSettings:
     # contact predicted on for too long otherwise drags a leg far behind a moving body. Past it the
     # foot steps (lets go and swings after the network's toe; a spin's pivot foot slides instead).
     lock_max_offset_m: float = 0.12
-    step_s: float = 0.2  # ... over this
+    step_s: float = 0.2  # a step's swing after the toe takes this long
     # Letting go, a foot the network does not lift is lifted on an arc as it travels back to the
     # network's toe (its lowest sole point mid-way at least release_lift_per_m times the distance up,
     # at most release_lift_max_m), so a released foot swings through the air, not along the floor.
