@@ -36,6 +36,9 @@ class TrainConfig:
     restart_period: int = 10
     restart_mult: int = 2
     teacher_forcing: float = 0.5  # probability that a frame's phases come from the previous prediction
+    # draw sequences of a rare kind (an action label, a sharp turn: training/balance.py) as if that
+    # kind made up about this share of an epoch; 0 = every sequence once (the reference)
+    balance_share: float = 0.0
     # generative control model (autoencoder + discriminator on the 221 control values)
     control_epochs: int = 10
     control_hidden: int = 256
@@ -73,6 +76,8 @@ class TrainConfig:
             out.append("dropout must be in [0, 1)")
         if not 0.0 <= self.teacher_forcing <= 1.0:
             out.append("teacher_forcing must be in [0, 1]")
+        if not 0.0 <= self.balance_share <= 0.5:
+            out.append("balance_share must be in [0, 0.5]")
         if self.device not in ("cpu", "cuda"):
             out.append("device must be 'cpu' or 'cuda'")
         if self.restart_period < 1 or self.restart_mult < 1:
@@ -116,7 +121,7 @@ class TrainConfig:
         """The settings a checkpoint must share with the run that resumes it."""
         keys = ("architecture", "experts", "hidden", "gating_hidden", "control_hidden", "control_latent", "control_disc_hidden",
                 "batch_size", "control_batch_size", "epochs", "control_epochs", "restart_period", "restart_mult",
-                "seed")
+                "seed", "balance_share")
         data = self.to_json()
         return {k: data[k] for k in keys}
 
@@ -152,6 +157,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--hidden", type=_sizes, help="motion hidden sizes, e.g. 512,512")
     parser.add_argument("--gating-hidden", type=_sizes, help="gating hidden sizes, e.g. 128,128")
     parser.add_argument("--dropout", type=float, help=f"dropout probability (default {d.dropout})")
+    parser.add_argument("--balance-share", type=float,
+                        help="draw rare motion (held ball, shots, sharp turns) as if it were about this share of an "
+                             f"epoch, 0..0.5 (default {d.balance_share}: every sequence once)")
     parser.add_argument("--teacher-forcing", type=float, help=f"phase feedback probability (default {d.teacher_forcing})")
     parser.add_argument("--seed", type=int, help=f"random seed (default {d.seed})")
     parser.add_argument("--threads", type=int, help="torch CPU threads per process (default: torch's)")
@@ -179,6 +187,7 @@ def config_from_args(args) -> TrainConfig:
              "epochs": args.epochs, "control_epochs": args.control_epochs, "batch_size": args.batch_size, "lr": args.lr,
              "experts": args.experts, "hidden": args.hidden, "gating_hidden": args.gating_hidden,
              "dropout": args.dropout, "teacher_forcing": args.teacher_forcing, "seed": args.seed,
+             "balance_share": getattr(args, "balance_share", None),
              "threads": args.threads, "float16": args.float16, "log_every": args.log_every}
     data.update({k: v for k, v in flags.items() if v is not None})
     if args.out != TrainConfig.out or "out" not in data:

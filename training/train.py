@@ -36,6 +36,7 @@ from tqdm import tqdm
 from addon.core.atomic import write_atomic
 from addon.core.errors import CourtsideError
 
+from .balance import balanced_sequences, kind_shares
 from .config import TrainConfig
 from .data import Dataset, load_dataset
 from .export import export_bundle
@@ -137,14 +138,15 @@ def make_motion_optimiser(config: TrainConfig, model, steps_per_epoch: int):
 class Tensors:
     """Normalised X, G, Y on the device, the training sequences and the control-model rows."""
 
-    def __init__(self, data: Dataset, device: torch.device):
+    def __init__(self, data: Dataset, device: torch.device, balance_share: float = 0.0):
         def norm(a, mean, std):
             return torch.from_numpy((a - mean) / std).to(device=device, dtype=torch.float32)
 
         self.X = norm(data.X, data.x_mean, data.x_std)
         self.G = norm(data.G, data.g_mean, data.g_std)
         self.Y = norm(data.Y, data.y_mean, data.y_std)
-        self.sequences = torch.from_numpy(data.training_sequences()).to(device)
+        sequences = balanced_sequences(data.X, data.training_sequences(), data.layout, balance_share)
+        self.sequences = torch.from_numpy(sequences).to(device)
         self.validation = torch.from_numpy(data.validation_rows()).to(device)
         self.train_rows = torch.from_numpy(data.training_rows()).to(device)
         self.control = data.layout.input("control")
@@ -437,7 +439,12 @@ def _train(config: TrainConfig, resume: bool) -> dict:
     resume_state = _resume_state(ctx, config, checkpoint_path, data, resume)
 
     torch.manual_seed(config.seed)
-    tensors = Tensors(data, ctx.device)
+    tensors = Tensors(data, ctx.device, config.balance_share)
+    if ctx.main and config.balance_share > 0:
+        before = kind_shares(data.X, data.training_sequences(), data.layout)
+        after = kind_shares(data.X, tensors.sequences.cpu().numpy(), data.layout)
+        print(f"balanced to {config.balance_share:g}: {len(tensors.sequences)} sequences drawn an epoch; share "
+              + ", ".join(f"{k} {100 * before[k]:.1f} -> {100 * after[k]:.1f} %" for k in before), flush=True)
     model = build_motion_model(config, data.layout, data.g_mean, data.g_std).to(ctx.device)
     feedback = PhaseFeedback(data.layout, data.g_mean, data.g_std, data.y_mean, data.y_std).to(ctx.device)
     net = SequenceUnroll(model, feedback)
