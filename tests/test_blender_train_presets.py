@@ -56,6 +56,14 @@ def test_presets_fill_the_settings_and_the_panel_shows_the_estimate(tmp_path, cm
     session = train_ops.session_for_scene(bpy.context, run_folder_override=str(tmp_path / "run"))
     args = session.arguments()
     assert "--preset" in args and "quick" in args
+    assert "--balance-share" not in args  # 0: the reference's drawing, no flag
+    settings.balance_share = 0.12  # rare motion drawn more often: on the command line, more steps estimated
+    args = train_ops.session_for_scene(bpy.context, run_folder_override=str(tmp_path / "run")).arguments()
+    assert args[args.index("--balance-share") + 1] == "0.12"
+    assert "balance_share" in draw(network_panels.COURTSIDE_PT_network_training)["props"]
+    assert train_ops.estimate(scene)[0] == pytest.approx(estimate_seconds(dict(quick, balance_share=0.12), rows))
+    assert train_ops.estimate(scene)[0] > seconds
+    settings.balance_share = 0.0
     settings.preset = 'DEFAULT'
     assert settings.hidden == 256 and settings.epochs == 30
     assert train_ops.estimate(scene)[0] > seconds

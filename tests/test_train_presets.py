@@ -44,5 +44,10 @@ def test_the_estimate_orders_the_presets_and_quick_fits_ten_minutes_on_the_cmu_c
     assert times["quick"] < 600
     assert estimate_seconds(PRESETS["quick"], 2 * rows) > 1.9 * estimate_seconds(PRESETS["quick"], rows,
                                                                                   build_dataset=False)
+    # rare motion drawn more often (--balance-share): 1 + 1.6 x share times the motion steps
+    motion = estimate_seconds(dict(PRESETS["default"], control_epochs=0), rows, build_dataset=False)
+    balanced = estimate_seconds(dict(PRESETS["default"], control_epochs=0, balance_share=0.12), rows,
+                                build_dataset=False)
+    assert balanced == pytest.approx(motion * 1.192, rel=2e-3)
     assert describe_estimate(45) == "about 45 s" and describe_estimate(600) == "about 10 min"
     assert describe_estimate(4 * 3600) == "about 4.0 h" and describe_estimate(0) == "unknown"

@@ -41,6 +41,9 @@ DATASET_SECONDS_PER_ROW = 0.8e-3  # dataset build (analysis of clips without sid
 STEP_OVERHEAD_S = 0.047
 STEP_S_PER_GMAC = 0.046
 CONTROL_STEP_S = 0.004  # one control-model step (batch 40, 221 -> 256 -> 110 -> 256 -> 221 + discriminator)
+# `balance_share` repeats rare sequences (training/balance.py): on the CMU clips 0.06 draws 5 % more
+# sequences an epoch, 0.12 draws 20 % more; the estimate counts 1 + 1.6 x share times the sequences.
+BALANCE_GROWTH_PER_SHARE = 1.6
 
 
 def rows_for(mocap_seconds: float) -> int:
@@ -64,7 +67,8 @@ def estimate_seconds(settings: dict, rows: int, *, build_dataset: bool = True,
     CMU skeleton's layout."""
     batch = int(settings.get("batch_size", 32))
     epochs, control_epochs = int(settings.get("epochs", 70)), int(settings.get("control_epochs", 10))
-    sequences = int(rows * TRAINING_SEQUENCES_PER_ROW)
+    sequences = int(rows * TRAINING_SEQUENCES_PER_ROW * (1.0 + BALANCE_GROWTH_PER_SHARE
+                                                          * float(settings.get("balance_share", 0.0) or 0.0)))
     steps = sequences // batch
     gmacs = _macs_per_frame(settings, inputs, gating, outputs) * batch * SEQUENCE_LENGTH / 1e9
     step = STEP_OVERHEAD_S + STEP_S_PER_GMAC * gmacs

@@ -104,7 +104,8 @@ class TrainingSession:
     def __init__(self, clips, run_dir, *, python: str | None = None, addon_dir=ADDON_DIR,
                  sidecar_folder: str | None = None, epochs: int | None = None, control_epochs: int | None = None,
                  experts: int | None = None, hidden=None, seed: int | None = None, device: str | None = None,
-                 threads: int | None = None, float16: bool = False, resume: bool = False, start_over: bool = False,
+                 threads: int | None = None, balance_share: float | None = None, float16: bool = False,
+                 resume: bool = False, start_over: bool = False,
                  extra_args=(), grace_s: float = 3.0):
         self.clips = [str(c) for c in clips]
         self.run_dir = Path(run_dir)
@@ -112,7 +113,7 @@ class TrainingSession:
         self.addon_dir = Path(addon_dir)
         self.sidecar_folder = sidecar_folder
         self.options = {"epochs": epochs, "control-epochs": control_epochs, "experts": experts, "seed": seed,
-                        "device": device, "threads": threads}
+                        "device": device, "threads": threads, "balance-share": balance_share}
         if isinstance(hidden, int):
             hidden = (hidden, hidden)
         self.hidden = tuple(hidden) if hidden else None

@@ -68,7 +68,7 @@ def estimate(scene) -> tuple[float, int]:
     rows = rows_for(seconds)
     values = dict(PRESETS.get(settings.preset.lower(), {}))
     values.update(epochs=settings.epochs, control_epochs=settings.control_epochs, experts=settings.experts,
-                  hidden=(settings.hidden, settings.hidden))
+                  hidden=(settings.hidden, settings.hidden), balance_share=round(settings.balance_share, 4))
     return estimate_seconds(values, rows), rows
 
 
@@ -102,7 +102,8 @@ def session_for_scene(context, *, run_folder_override: str = "", resume: bool = 
         paths, run_folder(context, run_folder_override), python=prefs.trainer_python(context),
         sidecar_folder=prefs.sidecar_folder(context), epochs=settings.epochs,
         control_epochs=settings.control_epochs, experts=settings.experts, hidden=settings.hidden,
-        seed=settings.seed, device=settings.device, threads=settings.threads or None, float16=settings.float16,
+        seed=settings.seed, device=settings.device, threads=settings.threads or None,
+        balance_share=round(settings.balance_share, 4) or None, float16=settings.float16,  # (float32: 0.12 not 0.11999)
         resume=resume, start_over=start_over,
         extra_args=() if settings.preset == 'CUSTOM' or resume else
         ("--preset", settings.preset.lower()) + (() if settings.float16 else ("--no-float16",)))

@@ -85,7 +85,7 @@ class COURTSIDE_PT_network_training(SidebarPanel, bpy.types.Panel):
         col.use_property_split = True
         col.use_property_decorate = False
         for name in ("preset", "epochs", "control_epochs", "experts", "hidden", "seed", "device", "threads",
-                     "float16", "run_folder"):
+                     "balance_share", "float16", "run_folder"):
             col.prop(settings, name)
         paths, skipped = train_ops.library_clips(context.scene)
         info = layout.column(align=True)

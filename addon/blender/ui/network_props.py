@@ -66,6 +66,11 @@ class COURTSIDE_PG_training(bpy.types.PropertyGroup):
     ])
     threads: bpy.props.IntProperty(name="Threads", default=0, min=0, soft_max=64,
                                    description="CPU threads of the trainer (0: PyTorch's choice)")
+    balance_share: bpy.props.FloatProperty(
+        name="Balance Rare Motion", default=0.0, min=0.0, max=0.5, step=1, precision=2,
+        description="Draw rare motion (a held ball, shots, sharp turns) as if it made up about this share of "
+                    "an epoch (0: every sequence once). 0.12 gives shots their knee dip, at some cost to "
+                    "ball-keeping (docs/training.md)")
     float16: bpy.props.BoolProperty(name="Half-Size Bundle", description="Store the weights as float16")
     run_folder: bpy.props.StringProperty(
         name="Run Folder", subtype='DIR_PATH',
