@@ -119,3 +119,27 @@ def test_a_clip_too_short_for_phases_gives_no_rows_and_the_rest_builds(cmu, tmp_
     layout, arrays, meta = build_dataset(DatasetSettings(paths=[str(library)], mirror=False, shifts=1))
     assert {v["clip"] for v in meta["variants"]} == {"06_06"}
     assert len(arrays["X"]) > 0 and np.isfinite(arrays["X"]).all()
+
+
+def test_sequences_inside_a_gap_of_the_ball_track_can_be_left_out(cmu, tmp_path):
+    """06_14: the solver loses the ball from the last bounce to the two-hand hold (30 Hz frames
+    27-54, known before and after); after the shot it is gone to the clip's end (no gap)."""
+    import shutil
+
+    from addon.core.analysis import analyze_clip
+    from addon.core.library import load_clip
+    from training.dataset import ball_gap_rows
+
+    shutil.copy2(cmu / "06_14.bvh", tmp_path / "06_14.bvh")
+    base = dict(paths=[str(tmp_path)], mirror=False, shifts=1)
+    _, kept, _ = build_dataset(DatasetSettings(**base))
+    _, dropped, _ = build_dataset(DatasetSettings(**base, drop_ball_gaps=True))
+    rows = len(kept["X"])
+    gap = ball_gap_rows(analyze_clip(load_clip(tmp_path / "06_14.bvh", use_sidecar=False)), 30.0, 0, rows)
+    # rows 26-54: frame 27 (the first unknown) is row 26's next frame, frame 54 (the last) row 54's own
+    assert np.array_equal(np.flatnonzero(gap), np.arange(26, 55))
+    assert len(kept["sequences"]) == rows - SEQUENCE_LENGTH + 1
+    # every sequence touching rows 26-54 (starting at 19 .. 54) is left out, the others stay
+    starts = dropped["sequences"][:, 0]
+    assert np.array_equal(starts, np.setdiff1d(np.arange(rows - SEQUENCE_LENGTH + 1), np.arange(19, 55)))
+    np.testing.assert_array_equal(dropped["X"], kept["X"])  # the rows themselves are the same

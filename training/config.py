@@ -139,6 +139,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="build the dataset from these mocap files / folders first (into RUN/dataset.npz)")
     parser.add_argument("--sidecar-dir", metavar="DIR", help="where the clips' sidecars are (default: next to them)")
     parser.add_argument("--validation-clips", nargs="+", metavar="NAME", help="clips held out for validation")
+    parser.add_argument("--drop-ball-gaps", action="store_true",
+                        help="leave out of training the sequences where the ball track has a gap (unknown "
+                             "between known frames) instead of teaching 'no ball' there")
     parser.add_argument("--out", default=d.out, help=f"run folder (default {d.out})")
     parser.add_argument("--config", type=Path, help="JSON file of TrainConfig fields (flags override it)")
     parser.add_argument("--preset", choices=tuple(PRESETS),

@@ -40,6 +40,10 @@ class DatasetSettings:
     validation_clips: list[str] = field(default_factory=list)  # names; overrides the fraction
     sidecar_folder: str | None = None
     require_labels: bool = False  # True: a clip without any label segment is an error
+    # True: sequences with a frame inside a gap of the ball track (the ball unknown, known before and
+    # after it in the clip: the solver lost it, it did not leave) are left out of training, since an
+    # unknown ball is written as "no ball" (weight 0) and would teach the ball to vanish
+    drop_ball_gaps: bool = False
 
 
 @dataclass
@@ -106,6 +110,18 @@ def variant_features(analysis: ClipAnalysis, layout: FeatureLayout, fps: float, 
     return X[rows].astype(np.float32), G[rows].astype(np.float32), Y[rows].astype(np.float32)
 
 
+def ball_gap_rows(analysis: ClipAnalysis, fps: float, shift: int, rows: int) -> np.ndarray:
+    """(rows,) bool: the variant's rows (frame t predicting t + 1) with frame t or t + 1 inside a gap
+    of the ball track: unknown, with the ball known earlier and later in the clip. A clip without a
+    ball, and a ball gone for good (after a shot, to the clip's end), have no gap."""
+    if analysis.ball is None:
+        return np.zeros(rows, dtype=bool)
+    known = np.isfinite(analysis.ball[picked_frames(analysis.clip, fps, shift)]).all(axis=-1)
+    gap = ~known & np.maximum.accumulate(known) & np.maximum.accumulate(known[::-1])[::-1]
+    gap = np.r_[gap, False][:rows + 1]
+    return gap[:rows] | gap[1:rows + 1]
+
+
 def skeleton_json(clip) -> dict:
     """The character's skeleton as the bundle carries it, so the runtime needs no mocap to pose it."""
     sk = clip.skeleton
@@ -164,6 +180,9 @@ def build_dataset(settings: DatasetSettings, progress=None):
                 Y.append(y)
                 count = len(x)
                 starts = np.arange(0, count - SEQUENCE_LENGTH + 1)
+                if settings.drop_ball_gaps:
+                    gap = np.r_[0, np.cumsum(ball_gap_rows(analysis, settings.fps, shift, count))]
+                    starts = starts[gap[starts + SEQUENCE_LENGTH] == gap[starts]]  # no gap row inside
                 sequences.append(base + starts[:, None] + np.arange(SEQUENCE_LENGTH)[None])
                 is_val.append(np.full(count, analysis.clip.name in validation))
                 variants.append({"clip": analysis.clip.name, "mirrored": mirrored, "shift": shift,
@@ -197,7 +216,8 @@ def dataset_from_args(args, progress=print) -> str | None:
     from .data import load_dataset
 
     settings = DatasetSettings(paths=[str(p) for p in args.library], sidecar_folder=args.sidecar_dir,
-                               validation_clips=list(args.validation_clips or []))
+                               validation_clips=list(args.validation_clips or []),
+                               drop_ball_gaps=bool(getattr(args, "drop_ball_gaps", False)))
     out = Path(args.out) / "dataset.npz"
     if out.is_file():
         existing = load_dataset(out)
@@ -220,4 +240,5 @@ def _sources(settings: DatasetSettings) -> list[dict]:
     return out
 
 
-__all__ = ["DatasetSettings", "build_dataset", "build_and_save", "variant_features", "dataset_from_args"]
+__all__ = ["DatasetSettings", "build_dataset", "build_and_save", "variant_features", "ball_gap_rows",
+           "dataset_from_args"]
