@@ -1,8 +1,8 @@
 """Balanced drawing of the training sequences: rare kinds of motion drawn more often.
 
-A basketball library is mostly dribbling and walking: in the 16 CMU clips a held ball is 1.4 % of
-the training rows, a shot 1.9 %, a turn of 90 degrees or more within the coming second 4 %, so an
-epoch shows the network a shot about 8 times against 1,000 dribbles. `sequence_repeats` draws each
+A basketball library is mostly dribbling and walking: of the 12,242 training sequences of the 16
+CMU clips a held ball touches 2.1 %, a shot 2.5 %, a turn of 90 degrees or more within the coming
+second 6.6 %, so an epoch shows the network about 300 shot sequences against 10,600 dribbles. `sequence_repeats` draws each
 sequence that holds a rare kind (an action label on in any of its frames, a sharp turn) as many
 times as brings that kind up to about `share` of the drawn sequences (class-balanced sampling by
 repetition, at most `max_repeat` times); the others once. Repetition keeps the epoch a fixed,
