@@ -97,12 +97,25 @@ def dribble_pivot(root: RootFrames, ball: np.ndarray, floor_at, fps: float, smoo
     d = safe[:, :2] - root.position[:, :2]
     d /= np.maximum(np.linalg.norm(d, axis=-1, keepdims=True), 1e-9)
     height = np.where(known, safe[:, 2] - floor_at(safe), 0.0)
-    vz = np.abs(np.gradient(height)) * fps
+    vz = np.abs(known_gradient(height, known)) * fps
     width = max(int(round(smooth_s * fps)), 1)
     pivot = _box(np.column_stack([d * known[:, None], height]), width)
     turn = np.gradient(pivot[:, :2], axis=0) * fps
     momentum = np.column_stack([turn, _box(vz * known, width)])
     return pivot, momentum.reshape(frames, 3)
+
+
+def known_gradient(values: np.ndarray, known: np.ndarray) -> np.ndarray:
+    """np.gradient along axis 0 (per frame) within each run of `known` frames: one-sided at a run's
+    ends, 0 for a frame known alone and for unknown frames. (Over the whole track, a known frame
+    next to an unknown one would difference against the unknown's placeholder: a ball 1 m up
+    beside a gap moving at 15 m/s.)"""
+    out = np.zeros(np.shape(values), dtype=float)
+    edges = np.flatnonzero(np.diff(np.r_[0, np.asarray(known, dtype=np.int8), 0]))
+    for start, end in zip(edges[::2], edges[1::2]):
+        if end - start > 1:
+            out[start:end] = np.gradient(values[start:end], axis=0)
+    return out
 
 
 def _box(x: np.ndarray, width: int) -> np.ndarray:
@@ -133,7 +146,7 @@ def ball_features(root: RootFrames, ball: np.ndarray, fps: float, keys: np.ndarr
     """(F, K, 7): control weight w = clamp(1 - horizontal distance / 1.25 m), w * position, w * velocity."""
     known = ~np.isnan(ball).any(axis=-1)
     safe = np.where(known[:, None], ball, 0.0)
-    vel = np.where(known[:, None], np.gradient(safe, axis=0) * fps, 0.0)
+    vel = known_gradient(safe, known) * fps
     return ball_keys(safe[keys], vel[keys], root.position[keys, :2], root.facing[reference],
                      root.position[reference], known[keys])
 
@@ -163,5 +176,5 @@ BALL_KEY_OFFSETS = KEY_OFFSETS[:BALL_KEYS]  # past to now
 PHASE_KEY_OFFSETS = KEY_OFFSETS[PAST_KEYS:PAST_KEYS + PHASE_KEYS]  # now to +1 s
 
 __all__ = ["FeatureLayout", "RootFrames", "root_frames", "key_frames", "control_rows", "root_outputs",
-           "dribble_pivot", "posture", "ball_features", "ball_outputs", "phase_updates", "KEY_OFFSETS", "BALL_KEY_OFFSETS",
+           "dribble_pivot", "known_gradient", "posture", "ball_features", "ball_outputs", "phase_updates", "KEY_OFFSETS", "BALL_KEY_OFFSETS",
            "PHASE_KEY_OFFSETS"]
