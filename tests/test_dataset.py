@@ -143,3 +143,36 @@ def test_sequences_inside_a_gap_of_the_ball_track_can_be_left_out(cmu, tmp_path)
     starts = dropped["sequences"][:, 0]
     assert np.array_equal(starts, np.setdiff1d(np.arange(rows - SEQUENCE_LENGTH + 1), np.arange(19, 55)))
     np.testing.assert_array_equal(dropped["X"], kept["X"])  # the rows themselves are the same
+
+
+def test_ball_targets_inside_a_gap_of_the_ball_track_can_be_masked(cmu, tmp_path):
+    """06_14's gap (frames 27-54): the rows stay, their next-frame ball, the hands' and the ball's
+    contacts and phase updates and the dribble pivot are unknown targets; the posture stays known."""
+    import shutil
+
+    shutil.copy2(cmu / "06_14.bvh", tmp_path / "06_14.bvh")
+    base = dict(paths=[str(tmp_path)], mirror=False, shifts=1)
+    layout, kept, _ = build_dataset(DatasetSettings(**base))
+    _, masked, _ = build_dataset(DatasetSettings(**base, mask_ball_gaps=True))
+    assert "y_known" not in kept
+    known = masked["y_known"]
+    np.testing.assert_array_equal(masked["Y"], kept["Y"])
+    assert np.array_equal(masked["sequences"], kept["sequences"])
+    rows = len(kept["Y"])
+    ball = known[:, layout.output("ball")]
+    # row t predicts frame t + 1: rows 26-53 have their next frame in the gap
+    assert np.array_equal(np.flatnonzero(~ball.all(axis=1)), np.arange(26, 54))
+    assert not ball[26:54].any()
+    contacts = known[:, layout.output("contacts")]
+    feet = [layout.contact_bones.index(b) for b in ("left_foot", "right_foot")]
+    hands = [layout.contact_bones.index(b) for b in ("left_hand", "right_hand", "ball")]
+    assert contacts[:, feet].all() and not contacts[26:54][:, hands].any() and contacts[:26, hands].all()
+    assert known[:, layout.output("posture")].all()
+    phases = known[:, layout.output("phase_updates")].reshape(rows, -1, len(layout.contact_bones), 4)
+    assert phases[:, :, feet].all()
+    assert not phases[30, 0][hands].any() and phases[30, -1][hands].all()  # keys now (in the gap) .. +1 s (not)
+    # the pivot reaches 5 frames past the gap (its 0.25 s smoothing), the root's travel not at all
+    root = known[:, layout.output("root")]
+    pivot = slice(5, 11)  # after delta 2, turn 1, velocity 2: pivot 3, momentum 3
+    assert not root[21:59, pivot].any() and root[:21, pivot].all() and root[59:, pivot].all()
+    assert root[:, :5].all() and root[:, 11:].all()

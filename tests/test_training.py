@@ -518,3 +518,39 @@ def test_courtside_train_command(tmp_path, capsys):
     assert load_bundle(tmp_path / "run" / "model.npz").stored_dtype == "float16"
     args = parser.parse_args([str(tmp_path / "missing.npz"), "--out", str(tmp_path / "run2")])
     assert command.run(args) == 1
+
+
+# -- unknown targets (a ball-track gap: `dataset.ball_target_mask`) ------------------------------------
+
+def _masked(seed=0):
+    X, G, Y, seq, val, layout, meta = synthetic(seed=seed)
+    known = np.random.default_rng(seed + 1).uniform(size=Y.shape) > 0.2
+    return X, G, Y, seq, val, layout, meta, known
+
+
+def test_norms_of_unknown_targets_come_from_the_known_ones_only(tmp_path):
+    X, G, Y, seq, val, layout, meta, known = _masked()
+    save_dataset(tmp_path / "d.npz", X, G, Y, seq, val, layout, meta, y_known=known)
+    loaded = load_dataset(tmp_path / "d.npz")
+    np.testing.assert_array_equal(loaded.y_known, known)
+    reference = np.ma.masked_array(Y[~val].astype(np.float64), mask=~known[~val])
+    np.testing.assert_allclose(loaded.y_mean, reference.mean(axis=0).filled(), atol=1e-5)
+    np.testing.assert_allclose(loaded.y_std, reference.std(axis=0).filled(), rtol=1e-5)
+    with pytest.raises(CourtsideError, match="y_known"):
+        save_dataset(tmp_path / "e.npz", X, G, Y, seq, val, layout, meta, y_known=known[:, :-1])
+
+
+def test_unknown_targets_have_no_say_in_training(tmp_path):
+    """Two runs whose unknown targets differ (0 against 1000) take the same steps to the same
+    weights: the unknown entries are out of the loss and of the norms. Without the mask they are not."""
+    X, G, Y, seq, val, layout, meta, known = _masked()
+    other = np.where(known, Y, 1000.0).astype(np.float32)
+    for name, y, mask in (("a", Y, known), ("b", other, known), ("c", other, None)):
+        save_dataset(tmp_path / f"{name}.npz", X, G, y, seq, val, layout, meta, y_known=mask)
+        train(tiny(tmp_path / f"{name}.npz", tmp_path / name, epochs=2, control_epochs=0))
+    state = {n: load_checkpoint(tmp_path / n / "checkpoint.pt") for n in "abc"}
+    assert state["a"]["losses"] == state["b"]["losses"]
+    assert state["a"]["history"][-1]["validation"] == state["b"]["history"][-1]["validation"]
+    for name, tensor in state["a"]["model"].items():
+        assert torch.equal(tensor, state["b"]["model"][name]), name
+    assert state["c"]["losses"] != state["a"]["losses"]

@@ -5,7 +5,10 @@
     Y           (N, layout.output_size) float32  outputs
     sequences   (S, 8) int64                     row indices of 8 consecutive frames (teacher forcing)
     validation  (N,) bool                        validation rows (the split is by clip)
-    x_mean, x_std, g_mean, g_std, y_mean, y_std  per column, over the training rows (std 0 -> 1)
+    x_mean, x_std, g_mean, g_std, y_mean, y_std  per column, over the training rows (std 0 -> 1; Y's
+                                                 over its known targets)
+    y_known     (N, layout.output_size) bool     optional: False for an unknown target (left out of
+                                                 the loss; `dataset.ball_target_mask`). Absent: all known
     layout, meta                                 JSON (uint8 UTF-8): FeatureLayout.to_json(), free dict
     hash                                         sha1 of meta["sources"], meta["settings"], layout, shapes
     format_version                               int
@@ -54,6 +57,7 @@ class Dataset:
     meta: dict
     hash: str
     path: Path | None = None
+    y_known: np.ndarray | None = None  # (N, outputs) bool; None: every target known
 
     @property
     def rows(self) -> int:
@@ -83,25 +87,36 @@ def dataset_hash(meta: dict, layout: FeatureLayout, shapes: dict) -> str:
     return hashlib.sha1(json.dumps(key, sort_keys=True, default=str).encode("utf-8")).hexdigest()
 
 
-def column_norms(a: np.ndarray, rows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Mean and std per column over `rows` (float64 accumulation), std below STD_EPSILON -> 1."""
+def column_norms(a: np.ndarray, rows: np.ndarray, known: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Mean and std per column over `rows` (float64 accumulation), std below STD_EPSILON -> 1;
+    with `known` (same shape as `a`) over each column's known entries (none known: 0 and 1)."""
     sub = a[rows].astype(np.float64)
-    mean, std = sub.mean(axis=0), sub.std(axis=0)
+    if known is None:
+        mean, std = sub.mean(axis=0), sub.std(axis=0)
+    else:
+        k = known[rows]
+        count = np.maximum(k.sum(axis=0), 1)
+        mean = np.where(k, sub, 0.0).sum(axis=0) / count
+        std = np.sqrt(np.where(k, (sub - mean) ** 2, 0.0).sum(axis=0) / count)
     std[std < STD_EPSILON] = 1.0
     return mean.astype(np.float32), std.astype(np.float32)
 
 
-def save_dataset(path, X, G, Y, sequences, validation, layout: FeatureLayout, meta: dict) -> Dataset:
+def save_dataset(path, X, G, Y, sequences, validation, layout: FeatureLayout, meta: dict,
+                 y_known: np.ndarray | None = None) -> Dataset:
     """Check, compute the norms and the hash, and write the dataset atomically. Returns it."""
     path = Path(path)
     X, G, Y = (np.ascontiguousarray(a, dtype=np.float32) for a in (X, G, Y))
     sequences = np.asarray(sequences)
     validation = np.asarray(validation)
     _check_arrays(path, X, G, Y, sequences, validation, layout)
+    if y_known is not None:
+        y_known = np.asarray(y_known)
+        _check_known(path, y_known, Y)
     train = np.flatnonzero(~validation)
     norms = {}
     for name, a in (("x", X), ("g", G), ("y", Y)):
-        norms[f"{name}_mean"], norms[f"{name}_std"] = column_norms(a, train)
+        norms[f"{name}_mean"], norms[f"{name}_std"] = column_norms(a, train, y_known if name == "y" else None)
     sequences = sequences.astype(np.int64)
     validation = validation.astype(bool)
     shapes = {"X": X.shape, "G": G.shape, "Y": Y.shape, "sequences": sequences.shape}
@@ -113,8 +128,11 @@ def save_dataset(path, X, G, Y, sequences, validation, layout: FeatureLayout, me
     arrays = dict(X=X, G=G, Y=Y, sequences=sequences, validation=validation, **norms,
                   layout=json_array(layout.to_json()), meta=meta_array,
                   hash=np.array(digest), format_version=np.array(FORMAT_VERSION))
+    if y_known is not None:
+        arrays["y_known"] = y_known
     write_atomic(path, lambda f: np.savez(f, **arrays))
-    return Dataset(X, G, Y, sequences, validation, **norms, layout=layout, meta=dict(meta), hash=digest, path=path)
+    return Dataset(X, G, Y, sequences, validation, **norms, layout=layout, meta=dict(meta), hash=digest, path=path,
+                   y_known=y_known)
 
 
 def load_dataset(path, expect_layout: FeatureLayout | None = None) -> Dataset:
@@ -130,6 +148,7 @@ def load_dataset(path, expect_layout: FeatureLayout | None = None) -> Dataset:
             if missing:
                 raise CourtsideError(f"not a Courtside dataset (missing {', '.join(missing)})", path)
             a = {n: npz[n] for n in names}
+            y_known = npz["y_known"] if "y_known" in npz.files else None
         version = int(a["format_version"])
         layout_json, meta = array_json(a["layout"]), array_json(a["meta"])
     except CourtsideError:
@@ -149,6 +168,8 @@ def load_dataset(path, expect_layout: FeatureLayout | None = None) -> Dataset:
         raise CourtsideError(f"layout mismatch: the dataset has {_describe(layout)}, expected "
                              f"{_describe(expect_layout)}", path)
     _check_arrays(path, a["X"], a["G"], a["Y"], a["sequences"], a["validation"], layout)
+    if y_known is not None:
+        _check_known(path, y_known, a["Y"])
     for n in ("x", "g", "y"):
         size = {"x": layout.input_size, "g": layout.gating_size, "y": layout.output_size}[n]
         for part in ("mean", "std"):
@@ -156,7 +177,13 @@ def load_dataset(path, expect_layout: FeatureLayout | None = None) -> Dataset:
                 raise CourtsideError(f"the dataset is corrupt: '{n}_{part}' does not fit the layout", path)
     return Dataset(a["X"], a["G"], a["Y"], a["sequences"].astype(np.int64), a["validation"].astype(bool),
                    a["x_mean"], a["x_std"], a["g_mean"], a["g_std"], a["y_mean"], a["y_std"],
-                   layout=layout, meta=meta, hash=str(a["hash"]), path=path)
+                   layout=layout, meta=meta, hash=str(a["hash"]), path=path, y_known=y_known)
+
+
+def _check_known(path, y_known: np.ndarray, Y: np.ndarray) -> None:
+    if y_known.shape != Y.shape or y_known.dtype != bool:
+        raise CourtsideError(f"'y_known' must be a {Y.shape} bool array like Y, not {y_known.shape} {y_known.dtype}",
+                             path)
 
 
 def _describe(layout: FeatureLayout) -> str:

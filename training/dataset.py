@@ -16,10 +16,11 @@ import numpy as np
 
 from addon.core.analysis import ClipAnalysis, analyze_clip
 from addon.core.errors import CourtsideError
-from addon.core.features import FPS, PAST_KEYS, FeatureLayout
+from addon.core.features import (CONTROL_FIELDS, CONTROL_PER_KEY, FPS, FUTURE_KEYS, PAST_KEYS, PHASE_KEYS,
+                                 PHASE_OUTPUT_PER_BONE, ROOT_FIELDS, FeatureLayout, field_slice)
 from addon.core.library import find_mocap, load_clip
 from addon.core.mirror import lateral_axis, mirror_clip, reflect_vectors
-from addon.core.motion_features import (BALL_KEY_OFFSETS, KEY_OFFSETS, PHASE_KEY_OFFSETS, ball_features,
+from addon.core.motion_features import (BALL_KEY_OFFSETS, KEY_OFFSETS, PHASE_KEY_OFFSETS, PIVOT_SMOOTH_S, ball_features,
                                         ball_outputs, control_rows, dribble_pivot, key_frames, phase_updates,
                                         posture, root_frames, root_outputs)
 from addon.core.runtime.encode import assemble, opponent_free
@@ -28,6 +29,7 @@ from addon.core.sidecar import file_digest, read_sidecar, sidecar_path
 from addon.core.tpose import trim_held_pose
 
 SEQUENCE_LENGTH = 8
+BALL_CONTACT_BONES = ("left_hand", "right_hand", "ball")  # contacts (and phases) found from the ball
 
 
 @dataclass
@@ -44,6 +46,9 @@ class DatasetSettings:
     # after it in the clip: the solver lost it, it did not leave) are left out of training, since an
     # unknown ball is written as "no ball" (weight 0) and would teach the ball to vanish
     drop_ball_gaps: bool = False
+    # True: the targets a ball-track gap leaves unknown (`ball_target_mask`: the ball, the hands' and
+    # ball's contacts and phases, the dribble pivot) are left out of the loss, the rows kept
+    mask_ball_gaps: bool = False
 
 
 @dataclass
@@ -110,16 +115,59 @@ def variant_features(analysis: ClipAnalysis, layout: FeatureLayout, fps: float, 
     return X[rows].astype(np.float32), G[rows].astype(np.float32), Y[rows].astype(np.float32)
 
 
+def ball_gap_frames(analysis: ClipAnalysis, fps: float, shift: int) -> np.ndarray:
+    """(F,) bool over the variant's frames: inside a gap of the ball track, unknown with the ball
+    known earlier and later in the clip (the solver lost it). A clip without a ball, and a ball gone
+    for good (after a shot, to the clip's end), have no gap."""
+    frames = picked_frames(analysis.clip, fps, shift)
+    if analysis.ball is None:
+        return np.zeros(len(frames), dtype=bool)
+    known = np.isfinite(analysis.ball[frames]).all(axis=-1)
+    return ~known & np.maximum.accumulate(known) & np.maximum.accumulate(known[::-1])[::-1]
+
+
 def ball_gap_rows(analysis: ClipAnalysis, fps: float, shift: int, rows: int) -> np.ndarray:
     """(rows,) bool: the variant's rows (frame t predicting t + 1) with frame t or t + 1 inside a gap
-    of the ball track: unknown, with the ball known earlier and later in the clip. A clip without a
-    ball, and a ball gone for good (after a shot, to the clip's end), have no gap."""
-    if analysis.ball is None:
-        return np.zeros(rows, dtype=bool)
-    known = np.isfinite(analysis.ball[picked_frames(analysis.clip, fps, shift)]).all(axis=-1)
-    gap = ~known & np.maximum.accumulate(known) & np.maximum.accumulate(known[::-1])[::-1]
-    gap = np.r_[gap, False][:rows + 1]
+    of the ball track (`ball_gap_frames`)."""
+    gap = np.r_[ball_gap_frames(analysis, fps, shift), False][:rows + 1]
     return gap[:rows] | gap[1:rows + 1]
+
+
+def ball_target_mask(layout: FeatureLayout, gap: np.ndarray, rows: int) -> np.ndarray:
+    """(rows, outputs) bool, False for the targets a gap of the ball track leaves unknown (`gap`: (F,)
+    frames of the variant, `ball_gap_frames`): the next frame's ball, the hands' and the ball's
+    contacts and phase updates, and the dribble pivot and momentum (smoothed over PIVOT_SMOOTH_S, so
+    a gap reaches that far) of the root and of every future control key. An unknown ball is written
+    as "no ball" (weight 0, no hand contact); without the mask those rows teach the ball to vanish
+    from the hands (the shot clips' gathers); the posture and the root's travel are the mocap's and
+    stay."""
+    n = len(gap)
+    known = np.ones((rows, layout.output_size), dtype=bool)
+    if not gap.any():
+        return known
+    half = int(round(PIVOT_SMOOTH_S * FPS)) // 2 + 1
+    near = np.convolve(gap.astype(float), np.ones(2 * half + 1), mode="same") > 0  # pivot's reach
+    nxt = np.minimum(np.arange(rows) + 1, n - 1)
+    ball_bones = [layout.contact_bones.index(b) for b in BALL_CONTACT_BONES if b in layout.contact_bones]
+
+    ball = np.flatnonzero(gap[nxt])
+    known[np.ix_(ball, np.arange(layout.output_size)[layout.output("ball")])] = False
+    known[np.ix_(ball, layout.output("contacts").start + np.array(ball_bones))] = False
+    root = known[:, layout.output("root")]  # (views: writing them writes `known`)
+    for name in ("pivot", "momentum"):
+        root[near[nxt], field_slice(ROOT_FIELDS, name)] = False
+    future = known[:, layout.output("future_control")].reshape(rows, FUTURE_KEYS, CONTROL_PER_KEY)
+    keys = key_frames(n, KEY_OFFSETS[PAST_KEYS + 1:] + 1)[:rows]
+    for name in ("pivot", "momentum"):
+        future[..., field_slice(CONTROL_FIELDS, name)] &= ~near[keys][..., None]
+    known[:, layout.output("future_control")] = future.reshape(rows, -1)
+    phases = known[:, layout.output("phase_updates")].reshape(rows, PHASE_KEYS, len(layout.contact_bones),
+                                                               PHASE_OUTPUT_PER_BONE)
+    keys = key_frames(n, PHASE_KEY_OFFSETS)[:rows]
+    lost = gap[keys] | gap[np.minimum(keys + 1, n - 1)]  # (rows, keys): a phase step touching the gap
+    phases[:, :, ball_bones] &= ~lost[..., None, None]
+    known[:, layout.output("phase_updates")] = phases.reshape(rows, -1)
+    return known
 
 
 def skeleton_json(clip) -> dict:
@@ -166,7 +214,7 @@ def build_dataset(settings: DatasetSettings, progress=None):
             raise CourtsideError("clips have different posture bones; one dataset needs one skeleton", a.clip.source)
     layout = FeatureLayout(posture_bones)
     validation = _validation_names([a.clip.name for a in analyses], settings)
-    X, G, Y, sequences, is_val, variants = [], [], [], [], [], []
+    X, G, Y, Y_known, sequences, is_val, variants = [], [], [], [], [], [], []
     base = 0
     for analysis in analyses:
         for mirrored in ([False, True] if settings.mirror else [False]):
@@ -183,6 +231,8 @@ def build_dataset(settings: DatasetSettings, progress=None):
                 if settings.drop_ball_gaps:
                     gap = np.r_[0, np.cumsum(ball_gap_rows(analysis, settings.fps, shift, count))]
                     starts = starts[gap[starts + SEQUENCE_LENGTH] == gap[starts]]  # no gap row inside
+                if settings.mask_ball_gaps:
+                    Y_known.append(ball_target_mask(layout, ball_gap_frames(analysis, settings.fps, shift), count))
                 sequences.append(base + starts[:, None] + np.arange(SEQUENCE_LENGTH)[None])
                 is_val.append(np.full(count, analysis.clip.name in validation))
                 variants.append({"clip": analysis.clip.name, "mirrored": mirrored, "shift": shift,
@@ -192,6 +242,8 @@ def build_dataset(settings: DatasetSettings, progress=None):
         raise CourtsideError("no clip is long enough to make training sequences")
     arrays = {"X": np.concatenate(X), "G": np.concatenate(G), "Y": np.concatenate(Y),
               "sequences": np.concatenate(sequences).astype(np.int64), "validation": np.concatenate(is_val)}
+    if settings.mask_ball_gaps:
+        arrays["y_known"] = np.concatenate(Y_known)
     first = analyses[0].clip
     meta = {"sources": _sources(settings), "settings": asdict(settings), "variants": variants,
             "skeleton": skeleton_json(first),
@@ -204,7 +256,7 @@ def build_and_save(settings: DatasetSettings, out_path, progress=None):
 
     layout, arrays, meta = build_dataset(settings, progress)
     save_dataset(Path(out_path), arrays["X"], arrays["G"], arrays["Y"], arrays["sequences"], arrays["validation"],
-                 layout, meta)
+                 layout, meta, y_known=arrays.get("y_known"))
     return layout, arrays, meta
 
 
@@ -217,7 +269,8 @@ def dataset_from_args(args, progress=print) -> str | None:
 
     settings = DatasetSettings(paths=[str(p) for p in args.library], sidecar_folder=args.sidecar_dir,
                                validation_clips=list(args.validation_clips or []),
-                               drop_ball_gaps=bool(getattr(args, "drop_ball_gaps", False)))
+                               drop_ball_gaps=bool(getattr(args, "drop_ball_gaps", False)),
+                               mask_ball_gaps=bool(getattr(args, "mask_ball_gaps", False)))
     out = Path(args.out) / "dataset.npz"
     if out.is_file():
         existing = load_dataset(out)
@@ -226,7 +279,8 @@ def dataset_from_args(args, progress=print) -> str | None:
             return str(out)
     out.parent.mkdir(parents=True, exist_ok=True)
     layout, arrays, meta = build_and_save(settings, out, lambda i, n, name: progress(f"dataset: {i}/{n} {name}"))
-    progress(f"dataset: {len(arrays['X'])} rows ({int(arrays['validation'].sum())} validation) "
+    masked = "" if "y_known" not in arrays else f", {int((~arrays['y_known']).any(axis=1).sum())} with ball targets masked"
+    progress(f"dataset: {len(arrays['X'])} rows ({int(arrays['validation'].sum())} validation{masked}) "
              f"from {len(meta['sources'])} clips in {meta['build_seconds']} s -> {out}")
     return str(out)
 
@@ -240,5 +294,5 @@ def _sources(settings: DatasetSettings) -> list[dict]:
     return out
 
 
-__all__ = ["DatasetSettings", "build_dataset", "build_and_save", "variant_features", "ball_gap_rows",
-           "dataset_from_args"]
+__all__ = ["DatasetSettings", "build_dataset", "build_and_save", "variant_features", "ball_gap_frames", "ball_gap_rows",
+           "ball_target_mask", "dataset_from_args"]

@@ -145,6 +145,11 @@ class Tensors:
         self.X = norm(data.X, data.x_mean, data.x_std)
         self.G = norm(data.G, data.g_mean, data.g_std)
         self.Y = norm(data.Y, data.y_mean, data.y_std)
+        # unknown targets: weight 0 in the loss (and 0 in Y, so nothing can read their placeholder)
+        self.Y_known = None if data.y_known is None else torch.from_numpy(data.y_known).to(device=device,
+                                                                                          dtype=torch.float32)
+        if self.Y_known is not None:
+            self.Y *= self.Y_known
         sequences = balanced_sequences(data.X, data.training_sequences(), data.layout, balance_share)
         self.sequences = torch.from_numpy(sequences).to(device)
         self.validation = torch.from_numpy(data.validation_rows()).to(device)
@@ -269,7 +274,7 @@ def motion_epoch(ctx, config, net, optimiser, schedule, data: Tensors, epoch: in
         draws = torch.rand(config.batch_size, length - 1, generator=feedback_draws) < config.teacher_forcing
         rows = data.sequences[batch.to(data.sequences.device)]
         y = net(data.X[rows], data.G[rows], draws[ctx.rank::ctx.world].to(ctx.device))
-        loss = F.mse_loss(y, data.Y[rows])
+        loss = target_loss(y, data.Y[rows], None if data.Y_known is None else data.Y_known[rows])
         optimiser.zero_grad(set_to_none=True)
         loss.backward()
         optimiser.step()
@@ -315,11 +320,21 @@ def validation_loss(model, data: Tensors, chunk: int = 4096) -> float | None:
     if len(data.validation) == 0:
         return None
     model.eval()
-    total = 0.0
+    total, count = 0.0, 0
     for start in range(0, len(data.validation), chunk):
         rows = data.validation[start:start + chunk]
-        total += F.mse_loss(model(data.X[rows], data.G[rows]), data.Y[rows], reduction="sum").item()
-    return total / (len(data.validation) * data.Y.shape[1])
+        known = None if data.Y_known is None else data.Y_known[rows]
+        total += target_loss(model(data.X[rows], data.G[rows]), data.Y[rows], known, reduction="sum").item()
+        count += rows.numel() * data.Y.shape[1] if known is None else known.sum().item()
+    return total / max(count, 1)
+
+
+def target_loss(y: torch.Tensor, target: torch.Tensor, known: torch.Tensor | None, reduction: str = "mean"):
+    """Squared error over the known targets (`known` 1 / 0, None: all): their mean, or their sum."""
+    if known is None:
+        return F.mse_loss(y, target, reduction=reduction)
+    total = ((y - target) ** 2 * known).sum()
+    return total if reduction == "sum" else total / known.sum().clamp(min=1.0)
 
 
 def _progress(ctx, config, bar, state, epoch, loss, lr, prefix="", report=None):

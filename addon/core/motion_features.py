@@ -21,6 +21,7 @@ from .runtime.vectors import to_local
 # Y-up BVH character faces after the axis change) and up (+Z).
 FORWARD_AXIS = np.array([0.0, -1.0, 0.0])
 UP_AXIS = np.array([0.0, 0.0, 1.0])
+PIVOT_SMOOTH_S = 0.25  # the dribble pivot's box smoothing
 
 
 @dataclass
@@ -87,7 +88,7 @@ def root_outputs(root: RootFrames, velocity: np.ndarray, pivot: np.ndarray, mome
     return to_root(rows, ROOT, root.facing[nxt], None)
 
 
-def dribble_pivot(root: RootFrames, ball: np.ndarray, floor_at, fps: float, smooth_s: float = 0.25):
+def dribble_pivot(root: RootFrames, ball: np.ndarray, floor_at, fps: float, smooth_s: float = PIVOT_SMOOTH_S):
     """Pivot (F, 3): smoothed horizontal unit direction root -> ball and smoothed ball height;
     momentum (F, 3): rate of change of the pivot direction and smoothed |ball vertical speed|.
     Unknown ball frames give zeros."""
@@ -177,4 +178,4 @@ PHASE_KEY_OFFSETS = KEY_OFFSETS[PAST_KEYS:PAST_KEYS + PHASE_KEYS]  # now to +1 s
 
 __all__ = ["FeatureLayout", "RootFrames", "root_frames", "key_frames", "control_rows", "root_outputs",
            "dribble_pivot", "known_gradient", "posture", "ball_features", "ball_outputs", "phase_updates", "KEY_OFFSETS", "BALL_KEY_OFFSETS",
-           "PHASE_KEY_OFFSETS"]
+           "PHASE_KEY_OFFSETS", "PIVOT_SMOOTH_S"]
