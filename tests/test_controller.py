@@ -691,3 +691,75 @@ def test_shared_ball_shots_free_the_ball_for_everyone(tiny):
     assert alone.owner == 0 and alone.has_ball
     with pytest.raises(ValueError, match="owner"):
         Controller(bundle, skeleton, characters=2, shared_ball=True, owner=2)
+
+
+# -- the start frame ------------------------------------------------------------------------------------
+
+def test_the_bundle_starts_from_a_standing_one_hand_dribble(tiny):
+    """The exporter stores a real frame of the training data (not the mean row, whose hands sit either
+    side of the ball): the ball under control near the top of a bounce, one hand on it, standing."""
+    from addon.core.features import BALL_KEYS, BALL_PER_KEY, CONTROL_PER_KEY, KEYS, PAST_KEYS
+    from addon.core.runtime.encode import CONTROL
+    from training.data import load_dataset
+    from training.export import START_BALL_HEIGHT, START_BALL_SPEED_Z, START_SPEED
+
+    bundle, _ = tiny
+    assert bundle.has_start
+    data = load_dataset(bundle.path.parent / "dataset.npz")
+    start = bundle.metadata["start"]
+    row = start["row"]
+    assert start["clip"] in ("06_02", "06_03") and not data.validation[row]
+    np.testing.assert_array_equal(bundle["start.x"], data.X[row])
+    np.testing.assert_array_equal(bundle["start.g"], data.G[row])
+    L, x = data.layout, data.X[row]
+    ball = x[L.input("ball")].reshape(BALL_KEYS, BALL_PER_KEY)[-1]
+    w = ball[0]
+    assert w > 0.5 and ball[3] / w > START_BALL_HEIGHT and abs(ball[6] / w) < START_BALL_SPEED_Z
+    hands = x[L.input("contacts")].reshape(BALL_KEYS, -1)[-1][[2, 3]]
+    assert (hands > 0.5).sum() == 1
+    control = x[L.input("control")].reshape(KEYS, CONTROL_PER_KEY)[PAST_KEYS]
+    assert np.linalg.norm(control[CONTROL.velocity]) < START_SPEED
+
+
+def test_reset_puts_the_ball_where_the_start_frame_has_it(tiny, tmp_path):
+    """Without warm-up the first state is the start frame's: the ball in its hand, 0.7 m+ up; a bundle
+    without a start frame starts from the mean row as before."""
+    from addon.core.bundle import save_bundle
+    from addon.core.runtime.encode import Encoder
+
+    bundle, skeleton = tiny
+    c = settled(bundle, skeleton, settings=ControllerSettings(warmup_s=0.0))
+    keys = Encoder(bundle.layout).read_inputs(bundle["start.x"][None].astype(float), bundle["start.g"][None],
+                                              np.array([[1.0, 0.0]]), np.zeros((1, 3)))
+    np.testing.assert_allclose(c.state.ball_pos[0], keys.ball_position[0, -1], atol=1e-6)
+    assert c.state.ball_pos[0, 2] > 0.7 and not c.state.ball_free[0]
+    weights = {k: v for k, v in bundle.weights.items() if not k.startswith("start.")}
+    save_bundle(tmp_path / "mean.npz", weights, bundle.metadata)
+    mean = load_bundle(tmp_path / "mean.npz")
+    assert not mean.has_start
+    m = settled(mean, skeleton, settings=ControllerSettings(warmup_s=0.0))
+    keys = Encoder(mean.layout).read_inputs(mean["norm.x_mean"][None].astype(float), mean["norm.g_mean"][None],
+                                            np.array([[1.0, 0.0]]), np.zeros((1, 3)))
+    np.testing.assert_allclose(m.state.ball_pos[0], keys.ball_position[0, -1], atol=1e-6)
+
+
+@pytest.mark.parametrize("damage", ["shape", "alone", "nan"])
+def test_a_broken_start_frame_is_refused(tiny, tmp_path, damage):
+    from addon.core.bundle import save_bundle
+
+    bundle, _ = tiny
+    weights = dict(bundle.weights)
+    if damage == "shape":
+        weights["start.x"] = weights["start.x"][:-1]
+    elif damage == "alone":
+        del weights["start.g"]
+    path = tmp_path / "b.npz"
+    if damage == "nan":
+        weights["start.x"] = weights["start.x"].copy()
+        weights["start.x"][3] = np.nan
+        save_bundle(path, weights, bundle.metadata)
+        with pytest.raises(CourtsideError, match="start.x.*NaN"):
+            load_bundle(path)
+        return
+    with pytest.raises(CourtsideError, match="start"):
+        save_bundle(path, weights, bundle.metadata)

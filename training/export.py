@@ -14,8 +14,9 @@ import numpy as np
 import torch
 
 from addon.core.bundle import save_bundle
-from addon.core.features import FeatureLayout
+from addon.core.features import BALL_KEYS, BALL_PER_KEY, CONTROL_PER_KEY, KEYS, PAST_KEYS, FeatureLayout
 from addon.core.runtime import gating as arch
+from addon.core.runtime.encode import BALL, CONTROL
 
 from .config import TrainConfig
 from .data import Dataset
@@ -80,6 +81,52 @@ def latent_statistics(autoencoder: ControlAutoencoder, control_norm: np.ndarray,
     return mean.float().cpu().numpy(), std.float().cpu().numpy()
 
 
+# The start frame (`start_row`): a standing dribble with one hand on the ball near the top of a bounce.
+START_BALL_WEIGHT = 0.5  # the ball under control now
+START_CONTACT = 0.5  # a hand contact on
+START_SPEED = 0.4  # m/s, the root's velocity now: standing
+START_BALL_SPEED_Z = 1.0  # m/s: near the top of the bounce
+START_BALL_HEIGHT = 0.7  # m above the floor
+
+
+def start_row(data: Dataset) -> int:
+    """The training row the runtime starts a character from (bundle `start.x` / `start.g`): of the
+    standing one-hand dribbles at the top of a bounce (else of the standing rows, else of all), the
+    one whose posture is nearest the mean. The mean input row itself, which the runtime used before,
+    is no frame of any clip: its hands sit either side of the ball and the network has to break the
+    tie; some networks never do and leave the ball on the floor."""
+    layout, X = data.layout, data.X
+    n = len(X)
+    ball = X[:, layout.input("ball")].reshape(n, BALL_KEYS, BALL_PER_KEY)[:, -1]  # the key now
+    contacts = X[:, layout.input("contacts")].reshape(n, BALL_KEYS, -1)[:, -1]
+    control = X[:, layout.input("control")].reshape(n, KEYS, CONTROL_PER_KEY)[:, PAST_KEYS]
+    w = ball[:, BALL.weight][:, 0]
+    safe = np.maximum(w, 1e-6)
+    height, rising = ball[:, BALL.position][:, 2] / safe, ball[:, BALL.velocity][:, 2] / safe
+    hands = [layout.contact_bones.index(h) for h in ("left_hand", "right_hand") if h in layout.contact_bones]
+    one_hand = (contacts[:, hands] > START_CONTACT).sum(axis=1) == 1
+    standing = np.linalg.norm(control[:, CONTROL.velocity], axis=1) < START_SPEED
+    training = ~data.validation
+    dribble = (w > START_BALL_WEIGHT) & one_hand & (np.abs(rising) < START_BALL_SPEED_Z) & (height > START_BALL_HEIGHT)
+    for pick in (training & standing & dribble, training & standing, training):
+        rows = np.flatnonzero(pick)
+        if len(rows):
+            break
+    posture = layout.input("posture")
+    spread = np.linalg.norm((X[rows, posture] - data.x_mean[posture]) / data.x_std[posture], axis=1)
+    return int(rows[np.argmin(spread)])
+
+
+def start_metadata(data: Dataset, row: int) -> dict:
+    """Where the start row comes from: the clip, mirrored or not, and its frame at 30 Hz."""
+    for v in data.meta.get("variants", []):
+        lo, hi = v.get("rows", (0, 0))
+        if lo <= row < hi:
+            return {"row": row, "clip": v.get("clip"), "mirrored": v.get("mirrored"), "shift": v.get("shift"),
+                    "frame": row - lo}
+    return {"row": row}
+
+
 def bundle_metadata(layout: FeatureLayout, config: TrainConfig, data: Dataset, model: MixtureOfExperts,
                     autoencoder: ControlAutoencoder | None, training: dict | None = None) -> dict:
     skeleton = dict(data.meta.get("skeleton") or {})
@@ -129,5 +176,8 @@ def export_bundle(path, model: MixtureOfExperts, data: Dataset, config: TrainCon
         rows = data.training_rows()
         c = ((data.X[rows, control] - data.x_mean[control]) / data.x_std[control]).astype(np.float32)
         weights["control.latent_mean"], weights["control.latent_std"] = latent_statistics(autoencoder, c)
+    row = start_row(data)
+    weights["start.x"], weights["start.g"] = data.X[row].astype(np.float32), data.G[row].astype(np.float32)
     metadata = bundle_metadata(data.layout, config, data, model, autoencoder, training)
+    metadata["start"] = start_metadata(data, row)
     return save_bundle(path, weights, metadata, float16=float16)

@@ -11,6 +11,9 @@ read with `allow_pickle=False`; the metadata is UTF-8 JSON stored as a uint8 arr
     control.encoder.{i}.weight / .bias, control.decoder.{i}.weight / .bias   (the control autoencoder)
     norm.x_mean, norm.x_std, norm.g_mean, norm.g_std, norm.y_mean, norm.y_std
     control.latent_mean, control.latent_std  (per latent dimension, over the training set)
+    start.x, start.g    (in,), (gating,)   optional: raw input rows of a training frame to start from
+                        (a standing one-hand dribble; `training.export.start_row`). Without them the
+                        runtime starts from the mean input row.
 
 The metadata holds the feature layout (`FeatureLayout.to_json()`), the skeleton (names, roles), the
 network sizes, the training configuration, the dataset hash and the versions that made it. With
@@ -37,7 +40,8 @@ from .runtime.gating import ARCHITECTURES, architecture_of, experts_of, gating_i
 BUNDLE_FORMAT = "courtside-bundle"
 BUNDLE_VERSION = 1
 METADATA_KEY = "__metadata__"
-FLOAT32_PREFIXES = ("norm.", "control.latent_")  # never stored in float16
+FLOAT32_PREFIXES = ("norm.", "control.latent_", "start.")  # never stored in float16
+START_NAMES = ("start.x", "start.g")
 NORM_NAMES = ("x_mean", "x_std", "g_mean", "g_std", "y_mean", "y_std")
 LAYER_PREFIXES = ("gating", "motion", "control.encoder", "control.decoder")
 _LAYER_NAME = re.compile(r"^(gating|motion|control\.encoder|control\.decoder)\.(\d{1,3})\.(weight|bias)$")
@@ -93,6 +97,10 @@ class Bundle:
     @property
     def has_control_model(self) -> bool:
         return "control.encoder.0.weight" in self.weights
+
+    @property
+    def has_start(self) -> bool:
+        return "start.x" in self.weights
 
 
 def _layers(weights: dict, prefix: str) -> list:
@@ -438,7 +446,7 @@ def _check(path, arrays: dict, meta: dict) -> FeatureLayout:
         raise CourtsideError(f"the bundle does not fit its feature layout: {problem}", path)
 
     layers = {prefix: set() for prefix in LAYER_PREFIXES}
-    known = {f"norm.{name}" for name in NORM_NAMES} | {"control.latent_mean", "control.latent_std"}
+    known = {f"norm.{name}" for name in NORM_NAMES} | {"control.latent_mean", "control.latent_std", *START_NAMES}
     for name in arrays:
         match = _LAYER_NAME.match(name)
         if match:
@@ -458,6 +466,12 @@ def _check(path, arrays: dict, meta: dict) -> FeatureLayout:
             fail(f"'{key}' is missing")
         if arrays[key].shape != (size,):
             fail(f"'{key}' has shape {arrays[key].shape}, expected ({size},)")
+    starts = [name for name in START_NAMES if name in arrays]
+    if starts and len(starts) != len(START_NAMES):
+        fail(f"'{starts[0]}' without '{(set(START_NAMES) - set(starts)).pop()}'")
+    for name, size in zip(START_NAMES, (layout.input_size, layout.gating_size)):
+        if name in arrays and arrays[name].shape != (size,):
+            fail(f"'{name}' has shape {arrays[name].shape}, expected ({size},)")
     gating, motion = _layers(arrays, "gating"), _layers(arrays, "motion")
     architecture = architecture_of(meta)
     if uses_gating_network(architecture):

@@ -163,8 +163,9 @@ class Controller:
         return ~self.state.ball_free
 
     def reset(self, positions=None, yaws=None, inputs=None):
-        """Put every character back at its start, from the mean pose of the training data (or from
-        network input rows `inputs` = (x (N, in), g (N, gating)), raw values), then run warm-up frames."""
+        """Put every character back at its start, from the bundle's start frame (a standing one-hand
+        dribble of the training data; a bundle without one: the mean input row), or from network
+        input rows `inputs` = (x (N, in), g (N, gating)), raw values; then run warm-up frames."""
         n, s = self.n, self.settings
         st = self.state = CharacterState.start(n, len(self.skeleton), len(self.rig.posture_index),
                                                self.contact_count, len(LABELS))
@@ -185,8 +186,11 @@ class Controller:
         self.noise = [StyleNoise(style, self.bundle["control.latent_std"]) if self.bundle.has_control_model else None
                       for style in self._styles]
         if inputs is None:
-            x = np.broadcast_to(self.runtime.x_mean.astype(float), (n, self.layout.input_size)).copy()
-            g = np.broadcast_to(self.runtime.g_mean.astype(float), (n, self.layout.gating_size)).copy()
+            # the bundle's start frame (a standing one-hand dribble), else the mean input row
+            start = (self.bundle["start.x"], self.bundle["start.g"]) if self.bundle.has_start else \
+                (self.runtime.x_mean, self.runtime.g_mean)
+            x = np.broadcast_to(start[0].astype(float), (n, self.layout.input_size)).copy()
+            g = np.broadcast_to(start[1].astype(float), (n, self.layout.gating_size)).copy()
             x = self.encoder.neutral(x)
         else:
             x, g = (np.asarray(a, dtype=float).reshape(n, -1) for a in inputs)
