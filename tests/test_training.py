@@ -554,3 +554,32 @@ def test_unknown_targets_have_no_say_in_training(tmp_path):
     for name, tensor in state["a"]["model"].items():
         assert torch.equal(tensor, state["b"]["model"][name]), name
     assert state["c"]["losses"] != state["a"]["losses"]
+
+
+def test_start_row_is_a_standing_one_hand_dribble_else_a_standing_row(tmp_path):
+    from addon.core.features import BALL_KEYS, BALL_PER_KEY, CONTROL_PER_KEY, KEYS, PAST_KEYS
+    from addon.core.runtime.encode import BALL, CONTROL
+    from training.export import start_row
+
+    X, G, Y, seq, val, layout, meta = synthetic()
+    n = len(X)
+    control = X[:, layout.input("control")].reshape(n, KEYS, CONTROL_PER_KEY)
+    ball = X[:, layout.input("ball")].reshape(n, BALL_KEYS, BALL_PER_KEY)
+    contacts = X[:, layout.input("contacts")].reshape(n, BALL_KEYS, -1)
+    ball[:, -1] = 0.0  # no ball under control anywhere, every root moving at 2 m/s ...
+    control[:, PAST_KEYS, CONTROL.velocity] = (2.0, 0.0)
+    control[[40, 90, n - 5], PAST_KEYS, CONTROL.velocity] = 0.0  # ... but rows 40, 90 and a validation row
+    X[:, layout.input("control")] = control.reshape(n, -1)
+    X[:, layout.input("ball")] = ball.reshape(n, -1)
+    data = save_dataset(tmp_path / "a.npz", X, G, Y, seq, val, layout, meta)
+    assert start_row(data) in (40, 90)  # standing training rows (no dribble anywhere)
+    ball[90, -1, BALL.weight] = 1.0
+    ball[90, -1, BALL.position] = (0.3, -0.2, 0.9)
+    ball[90, -1, BALL.velocity] = (0.0, 0.0, 0.2)
+    contacts[90, -1] = (1, 1, 0, 1, 0)  # feet, right hand on the ball
+    X[:, layout.input("ball")] = ball.reshape(n, -1)
+    X[:, layout.input("contacts")] = contacts.reshape(n, -1)
+    assert start_row(save_dataset(tmp_path / "b.npz", X, G, Y, seq, val, layout, meta)) == 90
+    contacts[90, -1, 2] = 1  # both hands: a hold, not a one-hand dribble
+    X[:, layout.input("contacts")] = contacts.reshape(n, -1)
+    assert start_row(save_dataset(tmp_path / "c.npz", X, G, Y, seq, val, layout, meta)) in (40, 90)
