@@ -763,3 +763,29 @@ def test_a_broken_start_frame_is_refused(tiny, tmp_path, damage):
         return
     with pytest.raises(CourtsideError, match="start"):
         save_bundle(path, weights, bundle.metadata)
+
+
+def test_an_older_bundle_gets_the_start_frame_the_exporter_would_give(tiny, tmp_path, capsys):
+    """`python -m training.start_frame` on a bundle without one: the same arrays as the export's,
+    the weights untouched; a dataset of another layout is refused and the bundle left as it was."""
+    from addon.core.bundle import save_bundle
+    from training.start_frame import main
+
+    bundle, _ = tiny
+    old = tmp_path / "old.npz"
+    save_bundle(old, {k: v for k, v in bundle.weights.items() if not k.startswith("start.")},
+                {k: v for k, v in bundle.metadata.items() if k != "start"})
+    dataset = bundle.path.parent / "dataset.npz"
+    assert main([str(old), str(dataset)]) == 0
+    assert "from its own training dataset" in capsys.readouterr().out
+    new = load_bundle(old)
+    assert new.metadata["start"] == bundle.metadata["start"]
+    for key, value in bundle.weights.items():
+        np.testing.assert_array_equal(new[key], value, err_msg=key)
+    other = tmp_path / "other.npz"
+    from training.data import save_dataset
+    from tests.test_training import synthetic
+    save_dataset(other, *synthetic())
+    before = old.read_bytes()
+    assert main([str(old), str(other)]) == 1
+    assert "layout mismatch" in capsys.readouterr().err and old.read_bytes() == before
