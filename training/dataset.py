@@ -151,7 +151,7 @@ def ball_target_mask(layout: FeatureLayout, gap: np.ndarray, rows: int) -> np.nd
     ball_bones = [layout.contact_bones.index(b) for b in BALL_CONTACT_BONES if b in layout.contact_bones]
 
     ball = np.flatnonzero(gap[nxt])
-    known[np.ix_(ball, np.arange(layout.output_size)[layout.output("ball")])] = False
+    known[ball, layout.output("ball")] = False
     known[np.ix_(ball, layout.output("contacts").start + np.array(ball_bones))] = False
     root = known[:, layout.output("root")]  # (views: writing them writes `known`)
     for name in ("pivot", "momentum"):

@@ -14,9 +14,9 @@ import numpy as np
 import torch
 
 from addon.core.bundle import save_bundle
-from addon.core.features import BALL_KEYS, BALL_PER_KEY, CONTROL_PER_KEY, KEYS, PAST_KEYS, FeatureLayout
+from addon.core.features import PAST_KEYS, FeatureLayout
 from addon.core.runtime import gating as arch
-from addon.core.runtime.encode import BALL, CONTROL
+from addon.core.runtime.encode import CONTROL, Encoder, ball_weight
 
 from .config import TrainConfig
 from .data import Dataset
@@ -95,26 +95,32 @@ def start_row(data: Dataset) -> int:
     one whose posture is nearest the mean. The mean input row itself, which the runtime used before,
     is no frame of any clip: its hands sit either side of the ball and the network has to break the
     tie; some networks never do and leave the ball on the floor."""
-    layout, X = data.layout, data.X
-    n = len(X)
-    ball = X[:, layout.input("ball")].reshape(n, BALL_KEYS, BALL_PER_KEY)[:, -1]  # the key now
-    contacts = X[:, layout.input("contacts")].reshape(n, BALL_KEYS, -1)[:, -1]
-    control = X[:, layout.input("control")].reshape(n, KEYS, CONTROL_PER_KEY)[:, PAST_KEYS]
-    w = ball[:, BALL.weight][:, 0]
-    safe = np.maximum(w, 1e-6)
-    height, rising = ball[:, BALL.position][:, 2] / safe, ball[:, BALL.velocity][:, 2] / safe
+    layout, n = data.layout, data.rows
+    # the runtime's own reader, in each row's root frame (facing +x, origin on the floor)
+    keys = Encoder(layout).read_inputs(data.X, data.G, np.tile([1.0, 0.0], (n, 1)), np.zeros((n, 3)))
+    ball, control = keys.ball_position[:, -1], keys.control[:, PAST_KEYS]  # the keys now
+    w = np.where(keys.ball_known[:, -1], ball_weight(ball[:, :2], 0.0), 0.0)  # (the root is the origin)
     hands = [layout.contact_bones.index(h) for h in ("left_hand", "right_hand") if h in layout.contact_bones]
-    one_hand = (contacts[:, hands] > START_CONTACT).sum(axis=1) == 1
+    one_hand = (keys.contacts[:, -1, hands] > START_CONTACT).sum(axis=1) == 1
     standing = np.linalg.norm(control[:, CONTROL.velocity], axis=1) < START_SPEED
+    top = (np.abs(keys.ball_velocity[:, -1, 2]) < START_BALL_SPEED_Z) & (ball[:, 2] > START_BALL_HEIGHT)
     training = ~data.validation
-    dribble = (w > START_BALL_WEIGHT) & one_hand & (np.abs(rising) < START_BALL_SPEED_Z) & (height > START_BALL_HEIGHT)
+    dribble = (w > START_BALL_WEIGHT) & one_hand & top
     for pick in (training & standing & dribble, training & standing, training):
         rows = np.flatnonzero(pick)
         if len(rows):
             break
     posture = layout.input("posture")
-    spread = np.linalg.norm((X[rows, posture] - data.x_mean[posture]) / data.x_std[posture], axis=1)
+    spread = np.linalg.norm((data.X[rows, posture] - data.x_mean[posture]) / data.x_std[posture], axis=1)
     return int(rows[np.argmin(spread)])
+
+
+def start_frame(data: Dataset) -> tuple[dict, dict]:
+    """The bundle arrays (`start.x`, `start.g`: the start row's raw inputs) and metadata of the start
+    frame (`start_row`), for the exporter and `training.start_frame`."""
+    row = start_row(data)
+    arrays = {"start.x": data.X[row].astype(np.float32), "start.g": data.G[row].astype(np.float32)}
+    return arrays, start_metadata(data, row)
 
 
 def start_metadata(data: Dataset, row: int) -> dict:
@@ -176,8 +182,8 @@ def export_bundle(path, model: MixtureOfExperts, data: Dataset, config: TrainCon
         rows = data.training_rows()
         c = ((data.X[rows, control] - data.x_mean[control]) / data.x_std[control]).astype(np.float32)
         weights["control.latent_mean"], weights["control.latent_std"] = latent_statistics(autoencoder, c)
-    row = start_row(data)
-    weights["start.x"], weights["start.g"] = data.X[row].astype(np.float32), data.G[row].astype(np.float32)
+    start, start_meta = start_frame(data)
+    weights.update(start)
     metadata = bundle_metadata(data.layout, config, data, model, autoencoder, training)
-    metadata["start"] = start_metadata(data, row)
+    metadata["start"] = start_meta
     return save_bundle(path, weights, metadata, float16=float16)

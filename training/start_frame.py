@@ -14,13 +14,11 @@ import argparse
 import sys
 from pathlib import Path
 
-import numpy as np
-
 from addon.core.bundle import load_bundle, save_bundle
 from addon.core.errors import CourtsideError
 
 from .data import load_dataset
-from .export import start_metadata, start_row
+from .export import start_frame
 
 WRITTEN_BY_SAVE = ("format", "format_version", "dtype")  # metadata keys save_bundle sets itself
 
@@ -34,11 +32,10 @@ def add_start_frame(bundle_path, dataset_path, out=None) -> dict:
     if names and bundle.skeleton_names and names != bundle.skeleton_names:
         raise CourtsideError(f"the dataset's skeleton ({len(names)} joints) is not the bundle's "
                              f"({len(bundle.skeleton_names)} joints) {bundle_path}", dataset_path)
-    row = start_row(data)
-    weights = dict(bundle.weights)
-    weights["start.x"], weights["start.g"] = data.X[row].astype(np.float32), data.G[row].astype(np.float32)
+    start, start_meta = start_frame(data)
+    weights = {**bundle.weights, **start}
     metadata = {k: v for k, v in bundle.metadata.items() if k not in WRITTEN_BY_SAVE}
-    metadata["start"] = start_metadata(data, row)
+    metadata["start"] = start_meta
     save_bundle(Path(out or bundle_path), weights, metadata, float16=bundle.stored_dtype == "float16")
     own = (bundle.metadata.get("dataset") or {}).get("hash") == data.hash
     return dict(metadata["start"], own_dataset=own)
