@@ -331,6 +331,53 @@ def test_a_style_fades_in_after_an_unstyled_warm_up(tiny):
     assert np.abs(first - plain2).max() > gaps[0]
 
 
+def test_a_style_fades_while_the_character_misses_the_commanded_velocity(tiny):
+    """style_weight: all of the style's noise while the network's velocity is within
+    style_velocity_error[0] of the command, none from [1] on, linear between; it drops at once and
+    comes back over style_recover_s."""
+    from addon.core.runtime.encode import CONTROL, NOW
+
+    bundle, skeleton = tiny
+    s = ControllerSettings(style_velocity_error=(0.3, 0.8), style_recover_s=1.0)
+    c = settled(bundle, skeleton, style=Style("x", 5, 0.5), settings=s)
+    now = c.state.traj[:, NOW, CONTROL.velocity].copy()
+    assert c._style_follow([0], now + [[0.0, 0.55]])[0] == pytest.approx(0.5)  # halfway between the two
+    assert c._style_follow([0], now)[0] == pytest.approx(0.5 + DT)  # back at 1 / style_recover_s a second
+    assert c._style_follow([0], now + [[-0.9, 0.0]])[0] == 0.0  # at once
+    for _ in range(29):
+        c._style_follow([0], now + [[0.1, 0.1]])
+    assert c.state.style_weight[0] == pytest.approx(29 * DT)
+    c._style_follow([0], now + [[0.1, 0.1]])
+    assert c.state.style_weight[0] == pytest.approx(1.0)  # all of it after style_recover_s
+
+
+def _velocity_rmse(bundle, preset, style, settings=None):
+    """Realised against commanded travel velocity (m/s) of a control preset's take."""
+    from addon.core.evaluation.harness import commanded
+    from addon.core.evaluation.metrics import rmse, smooth_velocity
+
+    curves = load_control_preset(preset)
+    values = curves.frames(30, curves.duration)
+    c = Controller(bundle, style=style, settings=settings, positions=[[0.0, 0.0, 0.0]])
+    roots = np.array([c.step(DT, values[f])[0].root for f in range(len(values))])
+    return rmse(smooth_velocity(roots, 30) - commanded(values, c.settings, 30)[1])
+
+
+@pytest.mark.skipif(not DEFAULT.exists(), reason="needs presets/models/default.npz")
+def test_the_loosest_style_keeps_the_walk_within_the_control_check():
+    """The issue's check: the velocity error at the largest shipped amplitude at most 1.5x that without
+    a style. `loose` (0.75 latent std, blending seeds) on the forward dribble walked 20 % too fast and
+    kept walking after the stop (1.5x-1.8x) before its noise followed the control error."""
+    bundle = load_bundle(DEFAULT)
+    plain = _velocity_rmse(bundle, "dribble_forward", None)
+    loose = get_style("loose")
+    gated = _velocity_rmse(bundle, "dribble_forward", loose)
+    ungated = _velocity_rmse(bundle, "dribble_forward", loose,
+                             ControllerSettings(style_velocity_error=(math.inf, math.inf)))
+    assert gated <= 1.5 * plain
+    assert ungated > 1.3 * plain and gated < ungated - 0.05
+
+
 def test_style_noise_blends_to_new_seeds_keeping_the_spread():
     std = np.linspace(0.5, 2.0, 110)
     fixed = StyleNoise(Style("s", 4, 0.5), std)

@@ -307,7 +307,7 @@ class Controller:
         spin.turn_root(st, rig, s, self.shared_ball, has_ball)
         x, g = self.encoder.inputs(st)
         x_norm, g_norm = self.runtime.normalise(x, g)
-        self._apply_style(x_norm)
+        self._apply_style(x_norm, target_velocity)
         self.advance(self.runtime.denormalise(self.runtime.forward(x_norm, g_norm)), values)
         track_facing_lag(self.state, yaw)
         self.frame += 1
@@ -323,7 +323,7 @@ class Controller:
                                self.shared if self.shared_ball else None)
         hands_to_ball(st, self.rig, self.settings)
 
-    def _apply_style(self, x_norm):
+    def _apply_style(self, x_norm, target_velocity):
         """Style: the control block through the control autoencoder, its latent code moved by the
         style's seeded noise bounded to the usable band; the change that makes to the decoded block
         is added to the block, the commanded trajectory's part of it bounded (`styles.bound_control`;
@@ -335,10 +335,25 @@ class Controller:
         weight = float(smoothstep((self.frame + 1) * FRAME_S / fade)) if fade > 0 else 1.0
         block = self.layout.input("control")
         z = self.runtime.encode(x_norm[active, block])
-        eps = np.stack([self.noise[i].sample(FRAME_S) * self._styles[i].amplitude * weight for i in active])
+        follow = self._style_follow(active, target_velocity)
+        eps = np.stack([self.noise[i].sample(FRAME_S) * self._styles[i].amplitude * weight * w
+                        for i, w in zip(active, follow)])
         eps = bound_noise(eps, self.bundle["control.latent_std"])
         change = self.runtime.decode(z + eps.astype(np.float32)) - self.runtime.decode(z)
         x_norm[active, block] += bound_control(change, self._commanded).astype(x_norm.dtype)
+
+    def _style_follow(self, active, target_velocity) -> np.ndarray:
+        """How much of their styles' noise the `active` characters get this frame (`style_weight`):
+        it falls at once to what the velocity error allows (the network's current velocity against
+        the commanded one: all of it up to `style_velocity_error[0]`, none from `[1]` on) and comes
+        back over `style_recover_s`. A style varies how the command is carried out, never whether."""
+        st, s = self.state, self.settings
+        error = np.linalg.norm(st.traj[active, NOW, CONTROL.velocity] - target_velocity[active], axis=-1)
+        low, high = s.style_velocity_error
+        allowed = np.clip((high - error) / max(high - low, 1e-6), 0.0, 1.0) if math.isfinite(high) else np.ones(len(active))
+        rise = FRAME_S / s.style_recover_s if s.style_recover_s > 0 else 1.0
+        st.style_weight[active] = np.minimum(allowed, st.style_weight[active] + rise)
+        return st.style_weight[active]
 
     # ---- recovery from a non-finite state ----
     def _capture(self) -> tuple:

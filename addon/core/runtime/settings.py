@@ -93,6 +93,11 @@ class ControllerSettings:
     pivot_momentum: tuple = (0.9, 2.5)
     warmup_s: float = 1.0  # neutral frames run at reset so the first pose is settled (without the style)
     style_fade_in_s: float = 0.5  # after the warm-up the style's noise fades in over this (0: at once)
+    # A style keeps control: its noise fades out while the character's velocity misses the command by
+    # more than the first (m/s; none left from the second; (inf, inf): never) and comes back over
+    # style_recover_s once it follows.
+    style_velocity_error: tuple = (0.3, 0.8)
+    style_recover_s: float = 1.0
     # Spin (the triggers): the spin drives the root's facing itself, the character turning rigidly about
     # the planted foot (standing) or the root (moving), the travel velocity kept in the world.
     spin_ramp_s: float = 0.1  # the spin's angular speed (and its weight) ramps in over this ...
