@@ -429,6 +429,39 @@ def test_a_shot_flies_bounces_and_never_goes_below_the_floor(tiny):
     assert distance > 2.0
 
 
+def _ball_track(bundle, preset, style=None):
+    """A control preset's take: ball centres (F, 3), free flags (F,), nearest palm to the ball's
+    surface (F,)."""
+    curves = load_control_preset(preset)
+    c = Controller(bundle, style=style, positions=[[0.0, 0.0, 0.0]])
+    ball, free, gap = [], [], []
+    for v in curves.frames(30, curves.duration):
+        r = c.step(DT, v)[0]
+        ball.append(r.ball)
+        free.append(r.ball_free)
+        gap.append(np.linalg.norm(c.palms()[0] - r.ball, axis=1).min() - c.settings.ball_radius)
+    return np.array(ball), np.array(free), np.array(gap)
+
+
+@pytest.mark.skipif(not DEFAULT.exists(), reason="needs presets/models/default.npz")
+def test_a_shot_leaves_from_the_top_of_the_lift_not_from_a_dribble_push():
+    """The hands letting go at the top of an armed shot's lift is the shot. Before, the let-go was
+    taken for a dribble push first (the ball dropped 12 cm at 3.8 m/s in one frame) and the shot then
+    threw it back up from there; and a push that ended a held ball's fall (showcase, subtle seed 3)
+    was thrown up at the window's end from palms 15 cm away: a mid-air reversal."""
+    from addon.core.evaluation.metrics import midair_reversals
+
+    bundle = load_bundle(DEFAULT)
+    ball, free, _ = _ball_track(bundle, "shot")
+    release = int(np.argmax(free))
+    assert release > 0 and free[release:release + 15].all()
+    assert ball[release - 1, 2] > ball[release - 15:release, 2].max() - 0.05  # let go at the top ...
+    assert ball[release, 2] > ball[release - 1, 2] + 0.1  # ... and straight up from there
+    ball, _, gap = _ball_track(bundle, "showcase", Style("subtle", 3, 0.25))
+    radius = ControllerSettings().ball_radius
+    assert len(midair_reversals(ball[:, 2], gap, 30, radius, 0.15)) == 0
+
+
 def test_ball_is_pushed_out_of_the_torso(tiny):
     bundle, skeleton = tiny
     c = settled(bundle, skeleton)

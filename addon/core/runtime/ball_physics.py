@@ -8,7 +8,8 @@ network ball (w * position / w) only as far as a palm predicting hand contact is
 gravity, floor bounces with `restitution`, no turn in mid-air. A dribbling push (the hand letting go
 of a ball moving down) is given the downward speed whose bounce brings the ball back up to the hand
 that pushed it (`dribble_release_speed`), aimed where the hand will be and clear of the legs, as a
-player's push does. A shot releases it into a ballistic flight (`shot_velocity`); when the network
+player's push does (and ends an armed shot). A shot releases it into a ballistic flight
+(`shot_velocity`), at the top of the lift or when the hands let go there; when the network
 lets go it drops with its last velocity; a free ball bounces and rolls, and is caught by a character
 predicting hand contact near it. Never below the floor (z >= radius), never inside a torso (a
 capsule from the hips to the neck) and never inside a leg (capsules along the thighs and shins,
@@ -42,6 +43,7 @@ BALL_FLOOR_CONTACT = CONTACT_BONES.index("ball")
 SHOT_TAKEN_S = -1e9  # shoot_time after a shot: one shot per press
 NOT_ARMED = -1.0  # shot_clock with no shot armed
 SHOT_TOP_DROP_M = 0.02  # a held ball this far below its highest since the lift has passed the top
+SHOT_LET_GO_M = 0.05  # the hands letting go of an armed shot's ball within this of its highest: the shot
 BOUNCE_FRICTION = 0.9  # of the horizontal speed kept at each bounce
 ROLL_SPEED = 0.5  # m/s: a bounce slower than this stops bouncing; the ball rolls
 ROLLING_RESISTANCE = 0.8  # 1/s: the share of a rolling ball's speed lost per second
@@ -146,8 +148,7 @@ def _carry(st, s, frame: _Frame, row: int, holder: int, shared: SharedBall | Non
     pos, vel = st.ball_pos[row], st.ball_vel[row]
     net = frame.net[holder]
     if _shot_leaves(st, s, holder, pos[2] - s.floor, vel[2], net):
-        vel[:] = shot_velocity(pos, frame.facing[holder], s.floor, s.gravity)
-        st.shoot_time[holder], st.shot_clock[holder] = SHOT_TAKEN_S, NOT_ARMED
+        _shoot(st, s, frame, holder, pos, vel)
         return False
     if shared is not None and shared.handover_left > 0:  # just stolen: from the stealer's palm to its network's ball
         shared.handover_left = max(shared.handover_left - FRAME_S, 0.0)
@@ -183,6 +184,15 @@ def _carry(st, s, frame: _Frame, row: int, holder: int, shared: SharedBall | Non
         st.dribble_top[holder] = pos[2]
         st.dribble_spot[holder] = to_local(frame.facing[holder:holder + 1], (pos[:2] - st.root_pos[holder, :2])[None])[0]
     if held > 0.0 and w == 0.0 and vel[2] < 0.0 and s.dribble_return and st.dribble_top[holder] > pos[2]:
+        # The hands let go of a ball on its way down. At the top of an armed shot's lift (risen
+        # shot_lift_m, within SHOT_LET_GO_M of its highest) it is the shot; else a dribble push, which
+        # ends the armed shot (thrown later, from the window's end, it would go up from hands no
+        # longer on it: a mid-air reversal).
+        high, low = st.shot_high[holder], st.shot_low[holder]
+        if st.shot_clock[holder] >= 0.0 and high - low >= s.shot_lift_m and high - (pos[2] - s.floor) <= SHOT_LET_GO_M:
+            _shoot(st, s, frame, holder, pos, vel)
+            return False
+        st.shot_clock[holder] = NOT_ARMED
         side = int(np.argmin(length(frame.palms[holder] - pos)))
         dribble_push(st, s, row, holder, side, frame.legs)
     start = pos.copy()
@@ -208,6 +218,12 @@ def _carry(st, s, frame: _Frame, row: int, holder: int, shared: SharedBall | Non
     pos[:] = pos + (goal - pos) * w
     vel[:] = (pos - start) / FRAME_S if s.free_ball_physics else frame.net_vel[holder]
     return True
+
+
+def _shoot(st, s, frame: _Frame, holder: int, pos, vel) -> None:
+    """The held ball leaves as the shot (`shot_velocity`); one shot per press."""
+    vel[:] = shot_velocity(pos, frame.facing[holder], s.floor, s.gravity)
+    st.shoot_time[holder], st.shot_clock[holder] = SHOT_TAKEN_S, NOT_ARMED
 
 
 def _shot_leaves(st, s, holder: int, height: float, rising: float, net: bool) -> bool:
