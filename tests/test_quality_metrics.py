@@ -189,6 +189,24 @@ def test_step_response_of_a_first_order_lag_has_the_known_time_to_90_percent():
     assert responses[0]["t90"] == pytest.approx(expected, abs=1e-9)
 
 
+def test_start_rises_of_a_linear_ramp_and_a_first_order_lag():
+    """A ramp from standing to 1.5 m/s over 1 s: 10 % to 90 % of it is 0.8 s; a first-order lag
+    (tau 0.3 s): tau ln 9 = 0.66 s, seen on whole frames. A shuffle that never gets to walking
+    speed and a track that never stands are no starts."""
+    still = np.zeros(30)
+    ramp = np.r_[still, np.linspace(0.0, 1.5, 31)[1:], np.full(30, 1.5)]
+    assert metrics.start_rises(ramp, FPS) == [pytest.approx(0.8, abs=1e-9)]
+    t = np.arange(90) / FPS
+    lag = np.r_[still, 1.4 * (1.0 - np.exp(-t / 0.3))]
+    expected = (math.ceil(0.3 * math.log(10) * FPS) - math.ceil(0.3 * math.log(10 / 9) * FPS)) / FPS
+    assert metrics.start_rises(lag, FPS) == [pytest.approx(expected, abs=1e-9)]
+    assert abs(expected - 0.3 * math.log(9)) < 1.5 / FPS
+    twice = np.r_[ramp, still, ramp]
+    assert len(metrics.start_rises(twice, FPS)) == 2
+    assert metrics.start_rises(np.r_[still, np.full(60, 0.5)], FPS) == []
+    assert metrics.start_rises(np.full(90, 1.2), FPS) == []
+
+
 def test_smooth_velocity_and_rmse():
     t = np.arange(60) / FPS
     track = np.stack([0.8 * t, -0.3 * t], axis=-1)

@@ -25,6 +25,9 @@ REVERSAL_DROP_M = 0.02  # a mid-air low point counts when the ball fell and rose
 REVERSAL_WINDOW_S = 0.3  # ... within this either side of it
 STEP_MIN_SPEED = 0.3  # m/s: a change of the commanded velocity at least this large is a move step
 PLATEAU_MIN_S = 0.5  # the commanded velocity held this long before and after a step
+# A start from standing: the root's speed leaves this (m/s) and gets to at least START_MOVING_M_S
+# within START_WINDOW_S.
+START_STILL_M_S, START_MOVING_M_S, START_WINDOW_S = 0.15, 0.8, 2.0
 PLATEAU_TOLERANCE = 1e-3  # m/s per frame: commanded velocity this steady counts as held
 
 
@@ -296,6 +299,24 @@ def step_responses(commanded: np.ndarray, realised: np.ndarray, fps: float) -> l
         out.append({"frame": e0 - 1, "from": old.tolist(), "to": new.tolist(),
                     "t90": None if real is None else max(real - cmd, 0) / fps,
                     "window_s": (e1 - e0 + 1) / fps})
+    return out
+
+
+def start_rises(speed: np.ndarray, fps: float, still: float = START_STILL_M_S, moving: float = START_MOVING_M_S,
+                window_s: float = START_WINDOW_S) -> list[float]:
+    """Seconds each start from standing takes from 10 % to 90 % of the speed it reaches: a speed
+    track (F,) leaving `still` whose highest within `window_s` after is at least `moving`. Needs no
+    command, so mocap has one too (what the move step's time to 90 % can be held against)."""
+    speed = np.asarray(speed, dtype=float)
+    window = max(int(round(window_s * fps)), 1)
+    out = []
+    for i in np.flatnonzero((speed[:-1] < still) & (speed[1:] >= still)):
+        ahead = speed[i:i + window + 1]
+        peak = float(ahead.max())
+        if peak < moving:
+            continue
+        t10, t90 = (int(np.argmax(ahead >= share * peak)) for share in (0.1, 0.9))
+        out.append((t90 - t10) / fps)
     return out
 
 

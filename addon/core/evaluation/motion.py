@@ -205,6 +205,9 @@ def body_measures(m: Motion, ref: Reference | None) -> dict:
            "jerk": float(jerk.mean()), "jerk_peak": float(np.percentile(jerk, 99)),
            "bone_length_var_pct": 100 * metrics.bone_length_variation(m.positions, m.parents),
            **posture_measures(m)}
+    rises = metrics.start_rises(np.linalg.norm(metrics.smooth_velocity(m.root.position, m.fps), axis=-1), m.fps)
+    if rises:
+        out["start_rise_s"] = float(np.mean(rises))
     if ref is not None:
         out["jerk_ratio"] = out["jerk"] / ref.jerk
         out["jerk_peak_ratio"] = out["jerk_peak"] / ref.jerk_peak
