@@ -16,9 +16,9 @@ from courtside.commands.evaluate import CHECKS, ROWS
 
 REPO = Path(__file__).resolve().parents[1]
 MODEL = REPO / "presets" / "models" / "default.npz"
-# Rows without a value in this short run: a 2 s dribble has no move step (t90) and one seed of one
-# style has nothing to compare (diversity).
-UNMEASURED = {"t90_s", "diversity_cm"}
+# Rows without a value in this short run: a 2 s dribble has no move step (t90) and no start from
+# standing (start_rise), and one seed of one style has nothing to compare (diversity).
+UNMEASURED = {"t90_s", "diversity_cm", "start_rise_s"}
 
 
 def courtside(*args):
