@@ -351,15 +351,27 @@ def test_a_style_fades_while_the_character_misses_the_commanded_velocity(tiny):
     assert c.state.style_weight[0] == pytest.approx(1.0)  # all of it after style_recover_s
 
 
+def _preset_take(bundle, preset, style=None, settings=None):
+    """A control preset's take from the origin: the controller, the control values (F, channels), the
+    step results (F,) and the nearest palm to the ball's surface after each step (F,)."""
+    curves = load_control_preset(preset)
+    values = curves.frames(30, curves.duration)
+    c = Controller(bundle, style=style, settings=settings, positions=[[0.0, 0.0, 0.0]])
+    results, gaps = [], []
+    for v in values:
+        r = c.step(DT, v)[0]
+        results.append(r)
+        gaps.append(np.linalg.norm(c.palms()[0] - r.ball, axis=1).min() - c.settings.ball_radius)
+    return c, values, results, np.array(gaps)
+
+
 def _velocity_rmse(bundle, preset, style, settings=None):
     """Realised against commanded travel velocity (m/s) of a control preset's take."""
     from addon.core.evaluation.harness import commanded
     from addon.core.evaluation.metrics import rmse, smooth_velocity
 
-    curves = load_control_preset(preset)
-    values = curves.frames(30, curves.duration)
-    c = Controller(bundle, style=style, settings=settings, positions=[[0.0, 0.0, 0.0]])
-    roots = np.array([c.step(DT, values[f])[0].root for f in range(len(values))])
+    c, values, results, _ = _preset_take(bundle, preset, style, settings)
+    roots = np.array([r.root for r in results])
     return rmse(smooth_velocity(roots, 30) - commanded(values, c.settings, 30)[1])
 
 
@@ -432,15 +444,8 @@ def test_a_shot_flies_bounces_and_never_goes_below_the_floor(tiny):
 def _ball_track(bundle, preset, style=None):
     """A control preset's take: ball centres (F, 3), free flags (F,), nearest palm to the ball's
     surface (F,)."""
-    curves = load_control_preset(preset)
-    c = Controller(bundle, style=style, positions=[[0.0, 0.0, 0.0]])
-    ball, free, gap = [], [], []
-    for v in curves.frames(30, curves.duration):
-        r = c.step(DT, v)[0]
-        ball.append(r.ball)
-        free.append(r.ball_free)
-        gap.append(np.linalg.norm(c.palms()[0] - r.ball, axis=1).min() - c.settings.ball_radius)
-    return np.array(ball), np.array(free), np.array(gap)
+    _, _, results, gaps = _preset_take(bundle, preset, style)
+    return np.array([r.ball for r in results]), np.array([r.ball_free for r in results]), gaps
 
 
 @pytest.mark.skipif(not DEFAULT.exists(), reason="needs presets/models/default.npz")

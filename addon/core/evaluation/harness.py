@@ -150,7 +150,7 @@ def commanded(values: np.ndarray, settings: ControllerSettings, fps: float = FPS
 
 def control_measures(m: Motion, values: np.ndarray, settings: ControllerSettings) -> dict:
     heading, velocity = commanded(values, settings, m.fps)
-    realised = metrics.smooth_velocity(m.root.position, m.fps)
+    realised = m.root_velocity
     steps = metrics.step_responses(velocity, realised, m.fps)
     # A step never reached counts as its whole window: a lower bound of the response time.
     t90 = [s["t90"] if s["t90"] is not None else s["window_s"] for s in steps]
@@ -227,7 +227,7 @@ def evaluate_runs(bundle, presets: list, styles: list, seeds: int, seconds: floa
                     measures["plausibility"] = float(nearest) / mocap.held_out_nearest
                 _, cmd_v = commanded(values, settings)
                 runs.append(Run(curves.name, style.name, styled.seed, measures, m, synthesis.take, cmd_v,
-                                metrics.smooth_velocity(m.root.position, m.fps)))
+                                m.root_velocity))
                 if progress:
                     progress(f"{curves.name} / {style.name} / seed {styled.seed}")
     return runs

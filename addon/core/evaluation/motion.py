@@ -8,6 +8,7 @@ The mocap's floor is its fitted plane; a synthesised motion's is the controller'
 from __future__ import annotations
 
 from dataclasses import dataclass, replace
+from functools import cached_property
 
 import numpy as np
 
@@ -53,6 +54,11 @@ class Motion:
     @property
     def frames(self) -> int:
         return len(self.positions)
+
+    @cached_property
+    def root_velocity(self) -> np.ndarray:
+        """(F, 2) the root's floor-plane velocity, 0.2 s-averaged (`metrics.smooth_velocity`)."""
+        return metrics.smooth_velocity(self.root.position, self.fps)
 
     def joint(self, role: str) -> np.ndarray:
         return self.positions[:, self.names.index(self.roles[role])]
@@ -205,7 +211,7 @@ def body_measures(m: Motion, ref: Reference | None) -> dict:
            "jerk": float(jerk.mean()), "jerk_peak": float(np.percentile(jerk, 99)),
            "bone_length_var_pct": 100 * metrics.bone_length_variation(m.positions, m.parents),
            **posture_measures(m)}
-    rises = metrics.start_rises(np.linalg.norm(metrics.smooth_velocity(m.root.position, m.fps), axis=-1), m.fps)
+    rises = metrics.start_rises(np.linalg.norm(m.root_velocity, axis=-1), m.fps)
     if rises:
         out["start_rise_s"] = float(np.mean(rises))
     if ref is not None:

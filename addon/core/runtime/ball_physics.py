@@ -188,8 +188,8 @@ def _carry(st, s, frame: _Frame, row: int, holder: int, shared: SharedBall | Non
         # shot_lift_m, within SHOT_LET_GO_M of its highest) it is the shot; else a dribble push, which
         # ends the armed shot (thrown later, from the window's end, it would go up from hands no
         # longer on it: a mid-air reversal).
-        high, low = st.shot_high[holder], st.shot_low[holder]
-        if st.shot_clock[holder] >= 0.0 and high - low >= s.shot_lift_m and high - (pos[2] - s.floor) <= SHOT_LET_GO_M:
+        below = _below_lift_top(st, s, holder, pos[2] - s.floor)
+        if st.shot_clock[holder] >= 0.0 and below is not None and below <= SHOT_LET_GO_M:
             _shoot(st, s, frame, holder, pos, vel)
             return False
         st.shot_clock[holder] = NOT_ARMED
@@ -240,9 +240,16 @@ def _shot_leaves(st, s, holder: int, height: float, rising: float, net: bool) ->
     st.shot_high[holder] = max(st.shot_high[holder], height) if height > st.shot_low[holder] else height
     # (past the top: come down a little from the highest point after the lift, so that a slow lift
     # pausing for a frame is no top)
-    high, low = st.shot_high[holder], st.shot_low[holder]
-    top = high - low >= s.shot_lift_m and height <= high - SHOT_TOP_DROP_M
+    below = _below_lift_top(st, s, holder, height)
+    top = below is not None and below >= SHOT_TOP_DROP_M
     return bool(top or not net or clock >= s.shot_window_s or (height >= s.shot_release_height and rising > 0.0))
+
+
+def _below_lift_top(st, s, holder: int, height: float) -> float | None:
+    """How far (m) the held ball is below the highest point of an armed shot's lift, once it has
+    risen `shot_lift_m` from its lowest since the press (as `_shot_leaves` tracks them); else None."""
+    high, low = st.shot_high[holder], st.shot_low[holder]
+    return float(high - height) if high - low >= s.shot_lift_m else None
 
 
 def _touching(s, palms: np.ndarray, grips: np.ndarray, ball: np.ndarray) -> float:
