@@ -145,9 +145,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--mask-ball-gaps", action="store_true",
                         help="keep the rows where the ball track has a gap but leave their ball targets (the "
                              "ball, the hands' contacts and phases, the dribble pivot) out of the loss")
-    parser.add_argument("--quick-starts", type=float, metavar="K",
-                        help="play every clip's starts from standing up to K (1-2) times faster, most at standing "
-                             "and not at all at full speed: captures start slower than game controls ask for")
     parser.add_argument("--out", default=d.out, help=f"run folder (default {d.out})")
     parser.add_argument("--config", type=Path, help="JSON file of TrainConfig fields (flags override it)")
     parser.add_argument("--preset", choices=tuple(PRESETS),

@@ -24,8 +24,7 @@ from addon.core.motion_features import (BALL_KEY_OFFSETS, KEY_OFFSETS, PHASE_KEY
                                         ball_outputs, control_rows, dribble_pivot, key_frames, phase_updates,
                                         posture, root_frames, root_outputs)
 from addon.core.runtime.encode import assemble, opponent_free
-from addon.core.evaluation.metrics import smooth_velocity
-from addon.core.retime import picked_frames, quick_start_rate, quick_start_times, resample, resample_at
+from addon.core.retime import picked_frames, resample
 from addon.core.sidecar import file_digest, read_sidecar, sidecar_path
 from addon.core.tpose import trim_held_pose
 
@@ -50,9 +49,6 @@ class DatasetSettings:
     # True: the targets a ball-track gap leaves unknown (`ball_target_mask`: the ball, the hands' and
     # ball's contacts and phases, the dribble pivot) are left out of the loss, the rows kept
     mask_ball_gaps: bool = False
-    # > 1: every clip's starts from standing play up to this many times faster (`retime.quick_start_rate`;
-    # 1-2): the captures start slower than a game's controls ask for
-    quick_starts: float = 1.0
 
 
 @dataclass
@@ -64,35 +60,16 @@ class ClipVariant:
     Y: np.ndarray
 
 
-def variant_times(analysis: ClipAnalysis, fps: float, shift: int, quick_starts: float = 1.0) -> np.ndarray | None:
-    """Source-frame times of a variant's frames: None for the plain resampling (`picked_frames`),
-    else the times with the clip's starts played `quick_starts` times faster (the hips' speed)."""
-    if quick_starts <= 1.0:
-        return None
-    clip = analysis.clip
-    _, positions = clip.world()
-    hips = positions[:, clip.skeleton.names.index(clip.roles["hips"])]
-    speed = np.linalg.norm(smooth_velocity(hips, clip.fps, frames=max(int(round(0.2 * clip.fps)), 1)), axis=-1)
-    return quick_start_times(quick_start_rate(speed, clip.fps, quick_starts), clip.fps, fps, shift)
-
-
-def _variant_frames(analysis: ClipAnalysis, fps: float, shift: int, times: np.ndarray | None) -> np.ndarray:
-    """Source frames for the per-frame analysis that cannot be blended (contacts, labels, phases)."""
-    return picked_frames(analysis.clip, fps, shift) if times is None else np.rint(times).astype(int)
-
-
-def variant_features(analysis: ClipAnalysis, layout: FeatureLayout, fps: float, shift: int, mirrored: bool,
-                     quick_starts: float = 1.0):
+def variant_features(analysis: ClipAnalysis, layout: FeatureLayout, fps: float, shift: int, mirrored: bool):
     """(X, G, Y) rows for one variant: frames 0 .. F-2 of the 30 Hz clip (each row predicts the next)."""
     if analysis.phases is None:  # too short for local phases: the gating network has no input for it
         return None
     clip = analysis.clip
-    times = variant_times(analysis, fps, shift, quick_starts)
-    frames = _variant_frames(analysis, fps, shift, times)  # the analysis at the frames resample keeps
+    frames = picked_frames(clip, fps, shift)  # the analysis at the frames resample keeps
     contacts = analysis.contacts[frames].astype(float)
     vectors = analysis.phases.vectors[frames]  # (F, 5, 2)
     labels = analysis.label_values[frames]
-    ball = None if analysis.ball is None else _ball_at(analysis.ball, frames, times)
+    ball = None if analysis.ball is None else analysis.ball[frames]
     plane = np.array(analysis.points.floor_plane, dtype=float)
     if mirrored:
         axis = lateral_axis(clip.skeleton, clip.mirror_pairs)
@@ -101,7 +78,7 @@ def variant_features(analysis: ClipAnalysis, layout: FeatureLayout, fps: float, 
         contacts, vectors = contacts[:, swap], vectors[:, swap]
         ball = None if ball is None else reflect_vectors(ball, axis)
         plane[axis] = -plane[axis]
-    clip = resample(clip, fps, shift) if times is None else resample_at(clip, times, fps, f"{clip.name}@quick")
+    clip = resample(clip, fps, shift)
 
     def floor_at(p):
         return plane[0] * p[..., 0] + plane[1] * p[..., 1] + plane[2]
@@ -138,32 +115,21 @@ def variant_features(analysis: ClipAnalysis, layout: FeatureLayout, fps: float, 
     return X[rows].astype(np.float32), G[rows].astype(np.float32), Y[rows].astype(np.float32)
 
 
-def _ball_at(ball: np.ndarray, frames: np.ndarray, times: np.ndarray | None) -> np.ndarray:
-    """The ball track (F, 3) at the variant's frames, or lerped at its times (NaN beside a gap)."""
-    if times is None:
-        return ball[frames]
-    lo = np.minimum(np.floor(times).astype(int), len(ball) - 1)
-    hi = np.minimum(lo + 1, len(ball) - 1)
-    t = (times - lo)[:, None]
-    return ball[lo] * (1 - t) + ball[hi] * t
-
-
-def ball_gap_frames(analysis: ClipAnalysis, fps: float, shift: int, quick_starts: float = 1.0) -> np.ndarray:
+def ball_gap_frames(analysis: ClipAnalysis, fps: float, shift: int) -> np.ndarray:
     """(F,) bool over the variant's frames: inside a gap of the ball track, unknown with the ball
     known earlier and later in the clip (the solver lost it). A clip without a ball, and a ball gone
     for good (after a shot, to the clip's end), have no gap."""
-    times = variant_times(analysis, fps, shift, quick_starts)
-    frames = _variant_frames(analysis, fps, shift, times)
+    frames = picked_frames(analysis.clip, fps, shift)
     if analysis.ball is None:
         return np.zeros(len(frames), dtype=bool)
-    known = np.isfinite(_ball_at(analysis.ball, frames, times)).all(axis=-1)
+    known = np.isfinite(analysis.ball[frames]).all(axis=-1)
     return ~known & np.maximum.accumulate(known) & np.maximum.accumulate(known[::-1])[::-1]
 
 
-def ball_gap_rows(analysis: ClipAnalysis, fps: float, shift: int, rows: int, quick_starts: float = 1.0) -> np.ndarray:
+def ball_gap_rows(analysis: ClipAnalysis, fps: float, shift: int, rows: int) -> np.ndarray:
     """(rows,) bool: the variant's rows (frame t predicting t + 1) with frame t or t + 1 inside a gap
     of the ball track (`ball_gap_frames`)."""
-    gap = np.r_[ball_gap_frames(analysis, fps, shift, quick_starts), False][:rows + 1]
+    gap = np.r_[ball_gap_frames(analysis, fps, shift), False][:rows + 1]
     return gap[:rows] | gap[1:rows + 1]
 
 
@@ -253,7 +219,7 @@ def build_dataset(settings: DatasetSettings, progress=None):
     for analysis in analyses:
         for mirrored in ([False, True] if settings.mirror else [False]):
             for shift in range(settings.shifts):
-                rows = variant_features(analysis, layout, settings.fps, shift, mirrored, settings.quick_starts)
+                rows = variant_features(analysis, layout, settings.fps, shift, mirrored)
                 if rows is None:
                     continue
                 x, g, y = rows
@@ -263,12 +229,10 @@ def build_dataset(settings: DatasetSettings, progress=None):
                 count = len(x)
                 starts = np.arange(0, count - SEQUENCE_LENGTH + 1)
                 if settings.drop_ball_gaps:
-                    gap = np.r_[0, np.cumsum(ball_gap_rows(analysis, settings.fps, shift, count,
-                                                                   settings.quick_starts))]
+                    gap = np.r_[0, np.cumsum(ball_gap_rows(analysis, settings.fps, shift, count))]
                     starts = starts[gap[starts + SEQUENCE_LENGTH] == gap[starts]]  # no gap row inside
                 if settings.mask_ball_gaps:
-                    Y_known.append(ball_target_mask(layout, ball_gap_frames(analysis, settings.fps, shift,
-                                                                             settings.quick_starts), count))
+                    Y_known.append(ball_target_mask(layout, ball_gap_frames(analysis, settings.fps, shift), count))
                 sequences.append(base + starts[:, None] + np.arange(SEQUENCE_LENGTH)[None])
                 is_val.append(np.full(count, analysis.clip.name in validation))
                 variants.append({"clip": analysis.clip.name, "mirrored": mirrored, "shift": shift,
@@ -281,7 +245,7 @@ def build_dataset(settings: DatasetSettings, progress=None):
     if settings.mask_ball_gaps:
         arrays["y_known"] = np.concatenate(Y_known)
     first = analyses[0].clip
-    meta = {"sources": _sources(settings), "settings": settings_record(settings), "variants": variants,
+    meta = {"sources": _sources(settings), "settings": asdict(settings), "variants": variants,
             "skeleton": skeleton_json(first),
             "validation_clips": sorted(validation), "build_seconds": round(time.perf_counter() - started, 2)}
     return layout, arrays, meta
@@ -306,12 +270,11 @@ def dataset_from_args(args, progress=print) -> str | None:
     settings = DatasetSettings(paths=[str(p) for p in args.library], sidecar_folder=args.sidecar_dir,
                                validation_clips=list(args.validation_clips or []),
                                drop_ball_gaps=bool(getattr(args, "drop_ball_gaps", False)),
-                               mask_ball_gaps=bool(getattr(args, "mask_ball_gaps", False)),
-                               quick_starts=float(getattr(args, "quick_starts", None) or 1.0))
+                               mask_ball_gaps=bool(getattr(args, "mask_ball_gaps", False)))
     out = Path(args.out) / "dataset.npz"
     if out.is_file():
         existing = load_dataset(out)
-        if existing.meta.get("settings") == settings_record(settings) and existing.meta.get("sources") == _sources(settings):
+        if existing.meta.get("settings") == asdict(settings) and existing.meta.get("sources") == _sources(settings):
             progress(f"dataset: reusing {out} ({len(existing.X)} rows, hash {existing.hash[:12]})")
             return str(out)
     out.parent.mkdir(parents=True, exist_ok=True)
@@ -320,15 +283,6 @@ def dataset_from_args(args, progress=print) -> str | None:
     progress(f"dataset: {len(arrays['X'])} rows ({int(arrays['validation'].sum())} validation{masked}) "
              f"from {len(meta['sources'])} clips in {meta['build_seconds']} s -> {out}")
     return str(out)
-
-
-def settings_record(settings: DatasetSettings) -> dict:
-    """The settings as the dataset records (and hashes) them: an option left at its off value is
-    left out, so adding an option does not change the hash of the datasets built without it."""
-    record = asdict(settings)
-    if record["quick_starts"] == 1.0:
-        del record["quick_starts"]
-    return record
 
 
 def _sources(settings: DatasetSettings) -> list[dict]:

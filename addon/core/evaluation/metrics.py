@@ -11,7 +11,6 @@ import math
 import numpy as np
 
 from ..contacts import FLOOR_PERCENTILE
-from ..retime import START_MOVING_M_S, START_STILL_M_S, START_WINDOW_S, start_spans
 from ..runtime.metrics import REACHED, SMOOTH_FRAMES, foot_skating
 
 # Posture checks, calibrated on the 16 CMU clips (docs/evaluation.md gives the mocap's own numbers).
@@ -26,6 +25,9 @@ REVERSAL_DROP_M = 0.02  # a mid-air low point counts when the ball fell and rose
 REVERSAL_WINDOW_S = 0.3  # ... within this either side of it
 STEP_MIN_SPEED = 0.3  # m/s: a change of the commanded velocity at least this large is a move step
 PLATEAU_MIN_S = 0.5  # the commanded velocity held this long before and after a step
+# A start from standing: the root's speed leaves this (m/s) and gets to at least START_MOVING_M_S
+# within START_WINDOW_S.
+START_STILL_M_S, START_MOVING_M_S, START_WINDOW_S = 0.15, 0.8, 2.0
 PLATEAU_TOLERANCE = 1e-3  # m/s per frame: commanded velocity this steady counts as held
 
 
@@ -302,13 +304,17 @@ def step_responses(commanded: np.ndarray, realised: np.ndarray, fps: float) -> l
 
 def start_rises(speed: np.ndarray, fps: float, still: float = START_STILL_M_S, moving: float = START_MOVING_M_S,
                 window_s: float = START_WINDOW_S) -> list[float]:
-    """Seconds each start from standing (`retime.start_spans`) takes from 10 % to 90 % of the speed
-    it reaches. Needs no command, so mocap has one too (what the move step's time to 90 % can be
-    held against)."""
+    """Seconds each start from standing takes from 10 % to 90 % of the speed it reaches: a speed
+    track (F,) leaving `still` whose highest within `window_s` after is at least `moving`. Needs no
+    command, so mocap has one too (what the move step's time to 90 % can be held against)."""
     speed = np.asarray(speed, dtype=float)
+    window = max(int(round(window_s * fps)), 1)
     out = []
-    for begin, top, peak in start_spans(speed, fps, still, moving, window_s):
-        ahead = speed[begin:top + 1]
+    for i in np.flatnonzero((speed[:-1] < still) & (speed[1:] >= still)):
+        ahead = speed[i:i + window + 1]
+        peak = float(ahead.max())
+        if peak < moving:
+            continue
         t10, t90 = (int(np.argmax(ahead >= share * peak)) for share in (0.1, 0.9))
         out.append((t90 - t10) / fps)
     return out
