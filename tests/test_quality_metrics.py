@@ -236,3 +236,20 @@ def test_no_cmu_clip_is_t_pose_like_or_crouch_collapsed(cmu, tmp_path):
         assert measures["tpose_pct"] == 0, path.stem
         assert measures["crouch_pct"] == 0, path.stem
         assert measures["stooped_s"] <= metrics.STOOP_MAX_S, path.stem
+
+
+def test_contact_gaps_are_the_palm_to_surface_distances_at_each_catch_and_push():
+    frames, radius = 10, 0.12
+    ball = np.zeros((frames, 3))
+    ball[:, 0] = np.arange(frames) * 0.1  # rolls along x, 0.1 m a frame
+    palms = np.zeros((frames, 2, 3))
+    palms[:, 0] = ball + [0.0, 0.0, 0.2]  # the left palm 0.2 m above the ball's centre: 8 cm off its surface
+    palms[:, 1] = ball + [0.0, 0.05, 0.0]  # the right palm inside it (clipped at 0)
+    contact = np.zeros((frames, 2), dtype=bool)
+    contact[2:5, 0] = True  # caught at 2, pushed at 4
+    contact[6:, 1] = True  # caught at 6, still held at the end: no push
+    palms[2, 0, 2] += 0.05  # 13 cm off at the catch
+    ball[4] = np.nan  # the ball unknown at the left push: that event is not measured
+    gaps = metrics.contact_gaps(palms, ball, contact, radius)
+    assert gaps == pytest.approx([0.13, 0.0])
+    assert len(metrics.contact_gaps(palms, ball, np.zeros((frames, 2), dtype=bool), radius)) == 0

@@ -38,6 +38,8 @@ ROWS = (
     ("bone_length_var_pct", "bone length variation (max)", "%", ".1e"),
     ("contact_gap_cm", "palm to ball surface at catches and pushes", "cm", ".1f"),
     ("contact_gap_max_cm", "... the largest", "cm", ".1f"),
+    ("contact_gap_median_cm", "... the median (per run)", "cm", ".1f"),
+    ("contact_far_pct", "... events with the palm 10 cm+ off the ball", "% events", ".1f"),
     ("apex_gap_cm", "palm to ball at the top of each bounce", "cm", ".1f"),
     ("ball_in_torso_pct", "ball inside the torso capsule", "% frames", ".1f"),
     ("ball_in_leg_pct", "ball overlapping a leg bone", "% frames", ".1f"),

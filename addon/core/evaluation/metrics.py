@@ -114,6 +114,19 @@ def events(contact: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return np.flatnonzero(d == 1) + 1, np.flatnonzero(d == -1)
 
 
+def contact_gaps(palms: np.ndarray, ball: np.ndarray, hand_contact: np.ndarray, radius: float) -> np.ndarray:
+    """Palm to ball surface (m, clipped at 0) at every catch and push: each frame a hand's contact
+    (F, H) switches on, and the last frame before it switches off, where the ball (F, 3) is known;
+    palms (F, H, 3). Left hand's events first."""
+    out = []
+    for k in range(hand_contact.shape[1]):
+        on, off = events(hand_contact[:, k])
+        frames = np.r_[on, off].astype(int)
+        gap = np.linalg.norm(palms[frames, k] - ball[frames], axis=-1) - radius
+        out.append(np.maximum(gap[np.isfinite(gap)], 0.0))
+    return np.concatenate(out) if out else np.zeros(0)
+
+
 def turning_points(height: np.ndarray, fps: float, lowest: bool = True) -> np.ndarray:
     """Frames where a height track turns round (lowest: a low point; else a high point), with a
     change of at least REVERSAL_DROP_M within REVERSAL_WINDOW_S on both sides (no jitter)."""

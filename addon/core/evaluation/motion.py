@@ -24,6 +24,7 @@ from . import metrics
 
 TORSO_RADIUS_M = 0.13  # the torso capsule, hips to neck (the controller's `torso_radius`)
 LEG_CLEARANCE_M = BALL_RADIUS_M  # a ball centre this close to a leg bone overlaps the leg
+CONTACT_FAR_M = 0.10  # a catch or push with the palm this far from the ball's surface is far off it
 HAND_NEAR_M = 0.15  # palm to ball surface: a hand this close may be what turns the ball round
 FLOOR_CLEARANCE_M = BALL_RADIUS_M + 0.05  # a ball centre above this is off the floor
 CONTACT_ON = 0.5  # predicted contacts and labels count from this value (the controller's threshold)
@@ -142,10 +143,7 @@ def ball_measures(m: Motion) -> dict:
     known = ~np.isnan(m.ball).any(axis=-1)
     ball = np.where(known[:, None], m.ball, 0.0)
     gap = metrics.hand_gap(ball, m.palms, BALL_RADIUS_M)
-    at = []
-    for k in range(2):
-        on, off = metrics.events(m.hand_contact[:, k])
-        at += [np.linalg.norm(m.palms[i, k] - ball[i]) - BALL_RADIUS_M for i in np.r_[on, off] if known[i]]
+    at = metrics.contact_gaps(m.palms, m.ball, m.hand_contact, BALL_RADIUS_M)
     torso = metrics.inside_capsules(ball, m.joint("hips")[:, None], m.joint(_neck(m.roles))[:, None], TORSO_RADIUS_M)
     legs = metrics.inside_capsules(ball, *_legs(m), LEG_CLEARANCE_M)
     heights = np.where(known, m.ball_heights, 0.0)
@@ -155,8 +153,12 @@ def ball_measures(m: Motion) -> dict:
             if heights[i] > FLOOR_CLEARANCE_M and m.dribbling[i]]
     return {"apex_gap_cm": 100 * float(np.mean(np.maximum(gap[tops], 0.0))) if tops else float("nan"),
             "apexes": len(tops),
-            "contact_gap_cm": 100 * float(np.mean(np.maximum(at, 0.0))) if at else float("nan"),
-            "contact_gap_max_cm": 100 * float(np.max(at)) if at else float("nan"),
+            "contact_gap_cm": 100 * float(np.mean(at)) if len(at) else float("nan"),
+            "contact_gap_max_cm": 100 * float(np.max(at)) if len(at) else float("nan"),
+            # The mean is a few far events' (a hand predicting contact while the ball is at the other):
+            # the typical event and how many are far.
+            "contact_gap_median_cm": 100 * float(np.median(at)) if len(at) else float("nan"),
+            "contact_far_pct": 100 * float(np.mean(at > CONTACT_FAR_M)) if len(at) else float("nan"),
             "contact_events": len(at),
             "ball_in_torso_pct": 100 * float(torso[known].mean()),
             "ball_in_leg_pct": 100 * float(legs[known].mean()),
