@@ -14,6 +14,7 @@ from addon.core.control_curves import load_control_preset
 from addon.core.evaluation.harness import control_measures, roles_for
 from addon.core.evaluation.motion import ball_measures, motion_from_synthesis
 from addon.core.features import FPS, FRAME_S
+from addon.core.runtime.encode import CONTROL, PAST
 from addon.core.library import load_clip
 from addon.core.runtime import ball_physics
 from addon.core.runtime.ball_physics import (dribble_release_speed, hand_grips, leg_capsules, out_of_capsule,
@@ -202,6 +203,50 @@ def test_the_controller_pushes_the_ball_out_of_the_posed_legs(default):
         push_out_of_legs(st, c.rig, s, False)
         gaps = ball_physics._capsule_gap(st.ball_pos[0][None], a[0], b[0]) - radii
         assert gaps.min() >= s.ball_radius - 1e-9
+
+
+def _push_state(pivot_y: float):
+    """One character walking along +x at 1 m/s whose right hand lets go of the ball in front of its
+    right hip; the network's dribble pivot puts the ball's bounce `pivot_y` to the side (+: left)."""
+    st = CharacterState.start(1, 4, 4, 5, 5)
+    tau = np.arange(st.traj.shape[1]) - PAST
+    st.traj[0, :, CONTROL.position] = np.stack([tau * FRAME_S, np.zeros_like(tau, dtype=float)], axis=-1)
+    st.traj[0, :, CONTROL.direction] = [1.0, 0.0]
+    st.traj[0, :, CONTROL.xy("pivot")] = [0.5, pivot_y]
+    st.ball_pos[0], st.ball_vel[0] = [0.2, -0.22, 0.7], [0.0, 0.0, -0.5]
+    st.dribble_top[0], st.dribble_spot[0] = 0.85, [0.2, -0.22]
+    return st
+
+
+def test_a_crossover_push_is_moved_clear_of_the_legs_on_its_own_side():
+    s = ControllerSettings()
+    need = s.ball_radius + ball_physics.DRIBBLE_LEG_MARGIN
+
+    def legs(left, right):  # shin-and-knee-high capsules standing at (x, y) in the root's frame
+        a = np.array([[[*left, 0.05], [*right, 0.05]]])
+        return a, a + [0.0, 0.0, 0.45], np.full(2, 0.06)
+
+    def clearance(st, capsules):
+        a, b, radii = capsules
+        path = ball_physics._flight(st.ball_pos[0], st.ball_vel[0], s, 15)
+        moved = np.zeros((len(path), 1, 3))
+        moved[:, 0, 0] = np.arange(len(path)) * FRAME_S  # the legs carried along the trajectory
+        gaps = ball_physics._capsule_gap(path[:, None], a[0][None] + moved, b[0][None] + moved) - radii
+        return gaps[ball_physics.DRIBBLE_CLEAR_FROM:].min()
+
+    # The right hand crosses the ball over to the left while the right leg steps out ahead of it;
+    # then a dribble on the right, the right leg stepping in ahead of it (out to the right as before).
+    for pivot_y, capsules, side in ((0.5, legs((-0.15, 0.2), (0.3, -0.28)), 1.0),
+                                    (-0.5, legs((-0.15, 0.05), (0.34, -0.1)), -1.0)):
+        free, st = _push_state(pivot_y), _push_state(pivot_y)
+        ball_physics.dribble_push(free, s, 0, 0, 1)  # aimed as the pivot says, legs ignored
+        ball_physics.dribble_push(st, s, 0, 0, 1, capsules)
+        assert clearance(free, capsules) < need <= clearance(st, capsules)
+        # moved out further on the side the ball goes to (for the crossover: not back to the pushing
+        # right hand's side, where the network's left hand would not find it)
+        assert side * st.ball_vel[0, 1] > side * free.ball_vel[0, 1] + 0.1
+        assert st.ball_vel[0, 0] == pytest.approx(free.ball_vel[0, 0])
+        assert st.ball_vel[0, 2] == pytest.approx(free.ball_vel[0, 2])  # the bounce's height is the hand's
 
 
 # -- styles keep control -------------------------------------------------------------------------------------

@@ -314,19 +314,30 @@ def dribble_push(st, s, row: int, holder: int, side: int, legs=None) -> None:
     if legs is None:
         return
     # Aimed clear of the legs (as they will be, carried along the trajectory) the whole way down and
-    # back up, moving the spot out to the dribbling hand's side until it is.
+    # back up, moving the spot out to the side of the body it is on until it is: the pushing hand's
+    # side for a dribble, the other hand's for a crossover (moved back to the pushing hand's side, a
+    # crossover would come up where the network's other hand does not go for it). Never clear in
+    # DRIBBLE_CLEAR_STEPS, the spot that came closest is kept. (Moving it ahead as well was tried:
+    # more balls lost, docs/evaluation.md "Session 12".)
     a, b, radii = legs
     moved = st.traj[holder, NOW:NOW + ahead + 1, TRAJ_POSITION] - st.traj[holder, NOW, TRAJ_POSITION]
-    out = to_world(facing, np.array([[0.0, 1.0 if side == 0 else -1.0]]))[0]
+    lateral = to_local(facing, (spot - later[TRAJ_POSITION])[None])[0, 1]
+    toward = (1.0 if side == 0 else -1.0) if abs(lateral) < 1e-9 else float(np.sign(lateral))
+    out = to_world(facing, np.array([[0.0, toward]]))[0]
+    best, best_clearance = vel[:2].copy(), -np.inf
     for _ in range(DRIBBLE_CLEAR_STEPS):
         path = _flight(pos, vel, s, ahead)  # (ahead + 1, 3)
         lift = np.zeros((len(path), 1, 3))
         lift[:, 0, :2] = moved[:len(path)]
         clearance = _capsule_gap(path[:, None], a[holder][None] + lift, b[holder][None] + lift) - radii
-        if clearance[DRIBBLE_CLEAR_FROM:].min(initial=np.inf) >= s.ball_radius + DRIBBLE_LEG_MARGIN:
-            break
+        closest = clearance[DRIBBLE_CLEAR_FROM:].min(initial=np.inf)
+        if closest >= s.ball_radius + DRIBBLE_LEG_MARGIN:
+            return
+        if closest > best_clearance:
+            best, best_clearance = vel[:2].copy(), closest
         spot = spot + out * DRIBBLE_CLEAR_STEP_M
         vel[:2] = (spot - pos[:2]) / max(down + BOUNCE_FRICTION * up, 1e-3)
+    vel[:2] = best
 
 
 def _flight(pos, vel, s, frames: int) -> np.ndarray:
