@@ -324,13 +324,13 @@ def dribble_push(st, s, row: int, holder: int, side: int, legs=None) -> None:
     lateral = to_local(facing, (spot - later[TRAJ_POSITION])[None])[0, 1]
     toward = (1.0 if side == 0 else -1.0) if abs(lateral) < 1e-9 else float(np.sign(lateral))
     out = to_world(facing, np.array([[0.0, toward]]))[0]
+    lift = np.zeros((ahead + 1, 1, 3))  # the legs at each frame of the flight
+    lift[:, 0, :2] = moved
+    starts, ends = a[holder][None] + lift, b[holder][None] + lift
     best, best_clearance = vel[:2].copy(), -np.inf
     for _ in range(DRIBBLE_CLEAR_STEPS):
         path = _flight(pos, vel, s, ahead)  # (ahead + 1, 3)
-        lift = np.zeros((len(path), 1, 3))
-        lift[:, 0, :2] = moved[:len(path)]
-        clearance = _capsule_gap(path[:, None], a[holder][None] + lift, b[holder][None] + lift) - radii
-        closest = clearance[DRIBBLE_CLEAR_FROM:].min(initial=np.inf)
+        closest = (_capsule_gap(path[:, None], starts, ends) - radii)[DRIBBLE_CLEAR_FROM:].min(initial=np.inf)
         if closest >= s.ball_radius + DRIBBLE_LEG_MARGIN:
             return
         if closest > best_clearance:
