@@ -172,6 +172,18 @@ def test_shot_form():
     assert form["knee_dip_m"] == pytest.approx(0.1)
 
 
+def test_a_knee_dip_that_began_before_the_last_second_is_measured_peak_to_trough():
+    # 60 frames to the release (2 s): the hips sink from 1.00 m 1.3 s before it to 0.93 m 0.6 s
+    # before it, then rise into the jump; a walk's 2 cm bob before that is no part of the dip.
+    t = np.arange(61) / FPS
+    hips_z = np.interp(t, [0.0, 0.3, 0.5, 0.7, 1.4, 2.0], [0.98, 1.00, 0.99, 1.00, 0.93, 1.10])
+    palms, head = np.full((61, 2), 1.5), np.full(61, 1.4)
+    form = metrics.shot_form(palms, head, hips_z, release=60, fps=FPS)
+    assert form["knee_dip_m"] == pytest.approx(0.07)
+    # measured from where the hips were a second before the release (0.97 m), it would be 4 cm
+    assert hips_z[30] - hips_z.min() == pytest.approx(0.04)
+
+
 def test_step_response_of_a_first_order_lag_has_the_known_time_to_90_percent():
     tau, target = 0.2, 1.2
     frames = 150

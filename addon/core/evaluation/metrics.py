@@ -235,14 +235,16 @@ def crouch_collapse(hips_height: np.ndarray, standing_hips: float, trunk_tilt: n
 
 
 def shot_form(palms_z: np.ndarray, head_z: np.ndarray, hips_z: np.ndarray, release: int, fps: float,
-              window_s: float = 1.0) -> dict:
+              window_s: float = 1.5) -> dict:
     """A shot's form in the `window_s` before the release frame: how far both hands got above the
-    head (m, the best frame; > 0 = above) and how far the hips dipped below where they were at the
-    window's start (m: the knee dip)."""
+    head (m, the best frame; > 0 = above) and the knee dip: the largest fall of the hips from a
+    higher point earlier in the window (m; peak to trough, so a dip that began before some fixed
+    instant is measured whole: the ballplay turn-hook layup's starts 1.35 s before its release)."""
     start = max(release - int(round(window_s * fps)), 0)
     span = slice(start, release + 1)
     hands = float((palms_z[span].min(axis=1) - head_z[span]).max())
-    dip = float(hips_z[start] - hips_z[span].min())
+    hips = np.asarray(hips_z[span], dtype=float)
+    dip = float((np.maximum.accumulate(hips) - hips).max())
     return {"hands_above_head_m": hands, "knee_dip_m": dip}
 
 
