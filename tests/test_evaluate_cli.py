@@ -17,8 +17,9 @@ from courtside.commands.evaluate import CHECKS, ROWS
 REPO = Path(__file__).resolve().parents[1]
 MODEL = REPO / "presets" / "models" / "default.npz"
 # Rows without a value in this short run: a 2 s dribble has no move step (t90) and no start from
-# standing (start_rise), and one seed of one style has nothing to compare (diversity).
-UNMEASURED = {"t90_s", "diversity_cm", "start_rise_s"}
+# standing (start_rise), no shot (the shot rows), and one seed of one style has nothing to compare
+# (diversity).
+UNMEASURED = {"t90_s", "diversity_cm", "start_rise_s", "shot_ok_pct", "shot_ok_kept_pct"}
 
 
 def courtside(*args):
@@ -68,3 +69,18 @@ def test_contact_sheets_are_rendered_and_linked_from_the_report(tmp_path, cmu):
     sheet = out / "sheet_default_dribble_forward.png"
     assert sheet.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert f"]({sheet.name})" in (out / "report.md").read_text()
+
+
+def test_the_summary_counts_lost_balls_and_the_shot_form_of_the_runs_that_kept_the_ball():
+    from types import SimpleNamespace
+
+    from addon.core.evaluation import harness
+
+    measures = [{"apex_gap_cm": 1.0, "shot_ok": 1.0}, {"apex_gap_cm": 30.0, "shot_ok": 0.0},
+                {"apex_gap_cm": 2.0, "shot_ok": 0.0}, {"apex_gap_cm": 0.5}, {"apex_gap_cm": float("nan")}]
+    runs = [SimpleNamespace(measures=m) for m in measures]
+    out = harness.summary(runs, {})
+    assert out["lost_ball_pct"] == pytest.approx(20.0)  # 1 of 5 (no bounce top measured is no loss)
+    assert out["shot_ok_pct"] == pytest.approx(100 / 3)
+    assert out["shot_ok_kept_pct"] == pytest.approx(50.0)
+    assert out["shot_ok_min"] == 0.0

@@ -41,6 +41,7 @@ ROWS = (
     ("contact_gap_median_cm", "... the median (per run)", "cm", ".1f"),
     ("contact_far_pct", "... events with the palm 10 cm+ off the ball", "% events", ".1f"),
     ("apex_gap_cm", "palm to ball at the top of each bounce", "cm", ".1f"),
+    ("lost_ball_pct", "runs that lose the ball (bounce tops 10 cm+ off the palm)", "% runs", ".1f"),
     ("ball_in_torso_pct", "ball inside the torso capsule", "% frames", ".1f"),
     ("ball_in_leg_pct", "ball overlapping a leg bone", "% frames", ".1f"),
     ("reversals_per_min", "mid-air ball reversals, no hand near", "/min", ".1f"),
@@ -59,6 +60,8 @@ ROWS = (
     ("crouch_pct", "crouch-collapse frames", "% frames", ".2f"),
     ("lowest_hips_ratio", "lowest hips / standing hips (worst run)", "x", ".2f"),
     ("stooped_s", "longest stooped crouch (worst)", "s", ".2f"),
+    ("shot_ok_pct", "shots with hands above head and a knee dip", "% runs", ".0f"),
+    ("shot_ok_kept_pct", "... of the runs that kept the ball", "% runs", ".0f"),
 )
 # The "must be measured" checks: (key in the summary, label, passes(value)).
 CHECKS = (

@@ -35,6 +35,7 @@ from .motion import (Motion, Reference, ball_measures, body_measures, motion_fro
 NO_STYLE = Style(name="none")
 SHOT_ON = 0.5  # the shoot button counts as pressed from this value
 SHOT_KNEE_DIP_M = 0.05  # hips this much lower before the release: the knees dipped
+LOST_BALL_GAP_CM = 10.0  # a run whose palm misses the ball by this much at its bounce tops (mean) has lost it
 
 
 @dataclass
@@ -263,6 +264,13 @@ def summary(runs: list[Run], groups: dict) -> dict:
 
     styled = [g for (_, style), g in groups.items() if style != NO_STYLE.name]
     out = dict(mean)
+    # How many runs lose the ball, and the shot's form in the runs that still have it to shoot.
+    kept = [r for r in rows if not r.get("apex_gap_cm", 0.0) > LOST_BALL_GAP_CM]
+    shots = [r for r in rows if "shot_ok" in r]
+    kept_shots = [r for r in kept if "shot_ok" in r]
+    out["lost_ball_pct"] = 100.0 * (len(rows) - len(kept)) / len(rows) if rows else float("nan")
+    out["shot_ok_pct"] = 100.0 * float(np.mean([r["shot_ok"] for r in shots])) if shots else float("nan")
+    out["shot_ok_kept_pct"] = 100.0 * float(np.mean([r["shot_ok"] for r in kept_shots])) if kept_shots else float("nan")
     # The margins of the posture checks: the worst run, not the mean.
     out.update({"arms_level_deg": worst("arms_level_deg", min), "lowest_hips_ratio": worst("lowest_hips_ratio", min),
                 "arms_level_s": worst("arms_level_s"), "tpose_closest_deg": worst("tpose_closest_deg", min),
