@@ -58,6 +58,11 @@ def test_a_short_evaluation_reports_every_metric_for_two_models(tmp_path, cmu):
     assert all("shot_ok" not in r for r in runs)
     assert re.search(r"\| shot: .* \| - n/a \| - n/a \|", report)
     assert "held-out mocap (split by clip): 06_05, 06_07" in report.lower()
+    # Paired run by run against the first column: the same bundle differs by nothing, a tie.
+    paired = results["models/default"]["paired_against_first"]
+    assert paired["contact_gap_cm"]["mean"] == 0.0 and paired["contact_gap_cm"]["runs"] == 2
+    assert "## Paired against `default`" in report
+    assert re.search(r"\| models/default \| foot skating .* \| 0 / 0 \| tie \(within the spread\) \|", report)
 
 
 @pytest.mark.blender

@@ -265,3 +265,27 @@ def test_contact_gaps_are_the_palm_to_surface_distances_at_each_catch_and_push()
     gaps = metrics.contact_gaps(palms, ball, contact, radius)
     assert gaps == pytest.approx([0.13, 0.0])
     assert len(metrics.contact_gaps(palms, ball, np.zeros((frames, 2), dtype=bool), radius)) == 0
+
+
+def test_the_paired_bootstrap_interval_matches_scipy_and_the_normal_approximation():
+    from scipy import stats
+
+    rng = np.random.default_rng(5)
+    a = rng.normal(2.0, 1.0, 400)
+    b = a + rng.normal(0.3, 1.0, 400)  # b is a plus a shift of 0.3 with noise of sd 1
+    out = metrics.paired_difference(a, b)
+    d = b - a
+    assert out["mean"] == pytest.approx(d.mean())
+    ref = stats.bootstrap((d,), np.mean, n_resamples=10000, method="percentile", confidence_level=0.95,
+                          random_state=1).confidence_interval
+    assert out["low"] == pytest.approx(ref.low, abs=0.01) and out["high"] == pytest.approx(ref.high, abs=0.01)
+    half = 1.96 * d.std(ddof=1) / np.sqrt(len(d))  # the normal approximation: +-0.098 here
+    assert out["low"] == pytest.approx(d.mean() - half, abs=0.01)
+    assert out["high"] == pytest.approx(d.mean() + half, abs=0.01)
+    assert out["low"] > 0  # the shift is more than the spread
+    assert out["lower"] + out["higher"] == 400 and out["higher"] == int((d > 0).sum())
+    # Non-finite pairs are left out; identical values differ by nothing.
+    a[:10] = np.nan
+    assert metrics.paired_difference(a, b)["runs"] == 390
+    same = metrics.paired_difference(b, b)
+    assert same["mean"] == same["low"] == same["high"] == 0.0 and same["lower"] == same["higher"] == 0

@@ -74,6 +74,9 @@ CHECKS = (
     ("velocity_rmse_vs_none_max", "styled velocity RMSE at most 1.5x none (worst)", lambda v: v <= 1.5),
     ("shot_ok_min", "shot: hands above head, knee dip (every run)", lambda v: v == 1),
 )
+# Paired against the first model, run by run (lower is better for each): is a difference more than
+# the run-to-run spread?
+PAIRED = ("skating_m_s", "contact_gap_cm", "plausibility", "apex_gap_cm", "velocity_rmse_m_s", "t90_s")
 DETAIL = ("skating_m_s", "float_cm", "jerk_peak_ratio", "contact_gap_cm", "apex_gap_cm", "ball_in_leg_pct",
           "midair_reversals", "velocity_rmse_m_s", "facing_rmse_deg", "turn_error_deg", "t90_s", "travelled_m", "commanded_m",
           "diversity_cm", "plausibility", "tpose_pct", "tpose_closest_deg", "crouch_pct", "stooped_s",
@@ -205,6 +208,8 @@ def write_report(out: Path, models: dict, presets, styles, args) -> Path:
             v = models[m]["summary"].get(key, float("nan"))
             cells.append(f"{_fmt(v, '.2f')} {_verdict(v, ok, 'pass', '**fail**')}")
         md.append(f"| {label} | " + " | ".join(cells) + " |")
+    pairs = paired(models, labels)
+    md += _paired_section(models, pairs, labels[0])
     md += ["", "## Styles against no style (mean over presets; ratio of the style's value to no style's)", "",
            "| model | style | velocity RMSE | facing RMSE | t90 | diversity (cm) |", "|---|---|---:|---:|---:|---:|"]
     for m in labels:
@@ -229,8 +234,49 @@ def write_report(out: Path, models: dict, presets, styles, args) -> Path:
                    "mocap": models[m]["mocap"].measures, "held_out": models[m]["mocap"].clip_names,
                    "runs": [{"preset": r.preset, "style": r.style, "seed": r.seed, **r.measures}
                             for r in models[m]["runs"]]} for m in labels}
+    for m, diffs in pairs.items():
+        results[m]["paired_against_first"] = diffs
     write_text_atomic(out / "results.json", json.dumps(results, indent=1, default=_json_number))
     return path
+
+
+def paired(models: dict, labels: list) -> dict:
+    """label -> key -> `metrics.paired_difference` of that model against the first, over the runs
+    both have (the same preset x style x seed)."""
+    from addon.core.evaluation.metrics import paired_difference
+
+    def values(m, key):
+        return {(r.preset, r.style, r.seed): r.measures.get(key, float("nan")) for r in models[m]["runs"]}
+
+    out = {}
+    for m in labels[1:]:
+        out[m] = {}
+        for key in PAIRED:
+            a, b = values(labels[0], key), values(m, key)
+            runs = [k for k in a if k in b]
+            out[m][key] = paired_difference([a[k] for k in runs], [b[k] for k in runs])
+    return out
+
+
+def _paired_section(models: dict, pairs: dict, first: str) -> list:
+    if not pairs:
+        return []
+    rows = {key: (label, unit, spec) for key, label, unit, spec in ROWS}
+    md = ["", f"## Paired against `{first}` (the same runs; lower is better)", "",
+          "Each run's value minus the first model's in the same preset x style x seed, the mean and its "
+          "95 % bootstrap interval: a difference whose interval holds 0 is within the run-to-run spread.", "",
+          "| model | metric | unit | its mean | minus the first's | 95 % interval | runs lower / higher | verdict |",
+          "|---|---|---|---:|---:|---:|---:|---|"]
+    for m, diffs in pairs.items():
+        for key, d in diffs.items():
+            label, unit, spec = rows.get(key, (key, "", ".3g"))
+            spec = spec if d["runs"] else ".3g"
+            verdict = ("n/a" if not d["runs"] else "better" if d["high"] < 0 else "worse" if d["low"] > 0
+                       else "tie (within the spread)")
+            md.append(f"| {m} | {label} | {unit} | {_fmt(models[m]['summary'].get(key), spec)} | "
+                      f"{_fmt(d['mean'], '+' + spec)} | {_fmt(d['low'], '+' + spec)} .. {_fmt(d['high'], '+' + spec)} | "
+                      f"{d['lower']} / {d['higher']} | {verdict} |")
+    return md
 
 
 def _json_number(value):

@@ -360,3 +360,25 @@ def nearest_distances(query: np.ndarray, reference: np.ndarray, chunk: int = 204
         d2 = np.sum(q ** 2, axis=1)[:, None] - 2.0 * q @ reference.T + ref_sq[None]
         out[start:start + chunk] = np.sqrt(np.maximum(d2.min(axis=1), 0.0))
     return out
+
+
+# -- comparing two models ----------------------------------------------------------------------------
+
+def paired_difference(a: np.ndarray, b: np.ndarray, resamples: int = 10000, level: float = 0.95,
+                      seed: int = 0) -> dict:
+    """Two models' values over the same runs (a[i] and b[i] are one preset x style x seed each):
+    the mean of b - a, its percentile bootstrap interval at `level` (runs resampled with
+    replacement, `resamples` times, a fixed seed so a report is reproducible), and in how many runs
+    b is lower / higher. Pairs where either value is not finite are left out. Whether a difference
+    is more than the run-to-run spread: the interval leaves out 0."""
+    a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
+    keep = np.isfinite(a) & np.isfinite(b)
+    d = b[keep] - a[keep]
+    if not len(d):
+        return {"mean": float("nan"), "low": float("nan"), "high": float("nan"), "runs": 0, "lower": 0, "higher": 0}
+    picks = np.random.default_rng(seed).integers(0, len(d), size=(resamples, len(d)))
+    means = d[picks].mean(axis=1)
+    tail = 50.0 * (1.0 - level)
+    low, high = np.percentile(means, [tail, 100.0 - tail])
+    return {"mean": float(d.mean()), "low": float(low), "high": float(high), "runs": int(len(d)),
+            "lower": int((d < 0).sum()), "higher": int((d > 0).sum())}
