@@ -467,6 +467,22 @@ def test_a_shot_leaves_from_the_top_of_the_lift_not_from_a_dribble_push():
     assert len(midair_reversals(ball[:, 2], gap, 30, radius, 0.15)) == 0
 
 
+@pytest.mark.skipif(not DEFAULT.exists(), reason="needs presets/models/default.npz")
+def test_a_ball_gathered_overhead_before_the_press_is_shot_not_dribbled_down():
+    """Showcase, lively seed 3: the hold lifts the ball to 1.36 m before shoot is pressed, so it
+    rises only 7 cm more (less than shot_lift_m) before the hands let go at the top of the jump.
+    That let-go was taken for a dribble push: the ball was thrown down from above the head and came
+    back up to the hands, and no shot ever left. A let-go above the neck is the shot."""
+    bundle = load_bundle(DEFAULT)
+    c, values, results, _ = _preset_take(bundle, "showcase", get_style("lively").with_seed(3))
+    ball, free = np.array([r.ball for r in results]), np.array([r.ball_free for r in results])
+    press = int(np.argmax(values[:, CHANNEL_NAMES.index("shoot")] > 0.5))
+    assert free[press:].any()
+    release = press + int(np.argmax(free[press:]))
+    assert ball[release, 2] > 1.4 and ball[release + 10, 2] > ball[release, 2] + 0.8  # up, towards the rim
+    assert ball[press:release, 2].min() > 1.0  # held up there: never thrown down at the floor
+
+
 def test_ball_is_pushed_out_of_the_torso(tiny):
     bundle, skeleton = tiny
     c = settled(bundle, skeleton)

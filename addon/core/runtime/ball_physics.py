@@ -84,6 +84,7 @@ class _Frame:
         self.contact = st.contacts[:, HAND_CONTACTS] > s.contact_threshold
         self.facing = facing
         self.legs = leg_capsules(st, rig, s)
+        self.neck_z = None if rig.neck is None else st.g_pos[:, rig.neck, 2]
 
 
 def step_ball(st, rig, s, ball_out, facing, shoot, shared: SharedBall | None) -> None:
@@ -185,11 +186,13 @@ def _carry(st, s, frame: _Frame, row: int, holder: int, shared: SharedBall | Non
         st.dribble_spot[holder] = to_local(frame.facing[holder:holder + 1], (pos[:2] - st.root_pos[holder, :2])[None])[0]
     if held > 0.0 and w == 0.0 and vel[2] < 0.0 and s.dribble_return and st.dribble_top[holder] > pos[2]:
         # The hands let go of a ball on its way down. At the top of an armed shot's lift (risen
-        # shot_lift_m, within SHOT_LET_GO_M of its highest) it is the shot; else a dribble push, which
-        # ends the armed shot (thrown later, from the window's end, it would go up from hands no
-        # longer on it: a mid-air reversal).
+        # shot_lift_m, within SHOT_LET_GO_M of its highest), or above the neck (a gather that lifted
+        # the ball overhead before the press leaves less than shot_lift_m to rise; nobody dribbles
+        # from there), it is the shot; else a dribble push, which ends the armed shot (thrown later,
+        # from the window's end, it would go up from hands no longer on it: a mid-air reversal).
         below = _below_lift_top(st, s, holder, pos[2] - s.floor)
-        if st.shot_clock[holder] >= 0.0 and below is not None and below <= SHOT_LET_GO_M:
+        overhead = frame.neck_z is not None and pos[2] > frame.neck_z[holder]
+        if st.shot_clock[holder] >= 0.0 and ((below is not None and below <= SHOT_LET_GO_M) or overhead):
             _shoot(st, s, frame, holder, pos, vel)
             return False
         st.shot_clock[holder] = NOT_ARMED
