@@ -39,6 +39,7 @@ def test_a_short_evaluation_reports_every_metric_for_two_models(tmp_path, cmu):
     for name in ("control.png", "quality.png", "styles.png", "results.json"):
         assert (out / name).stat().st_size > 0
     assert "| metric | unit | held-out mocap | default | models/default |" in report
+    assert "| foot skating / held-out mocap's | x | 1.00 |" in report  # mocap against itself
     for key, label, unit, _ in ROWS:
         line = next(row for row in report.splitlines() if row.startswith(f"| {label} | {unit} |"))
         cells = [c.strip() for c in line.strip("|").split("|")][3:]

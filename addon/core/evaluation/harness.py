@@ -104,6 +104,7 @@ def load_mocap(library, bundle, held_out_names=None) -> Mocap:
     reference = reference_from(held)
     per_clip = [{**body_measures(m, reference), **ball_measures(m)} for m in held]
     measures = _mean(per_clip)
+    measures["skating_ratio"] = 1.0  # (the runs' skating is measured against this mean)
     for key, pick in (("arms_level_deg", min), ("lowest_hips_ratio", min), ("arms_level_s", max),
                       ("tpose_closest_deg", min), ("stooped_s", max)):
         measures[key] = float(pick(row[key] for row in per_clip))  # as the runs' summary: the worst clip
