@@ -63,6 +63,7 @@ def test_a_short_evaluation_reports_every_metric_for_two_models(tmp_path, cmu):
     paired = results["models/default"]["paired_against_first"]
     assert paired["contact_gap_cm"]["mean"] == 0.0 and paired["contact_gap_cm"]["runs"] == 2
     assert "## Paired against `default`" in report
+    assert "models/default against default, paired: skating_m_s tie (+0)" in result.stdout
     assert re.search(r"\| models/default \| foot skating .* \| 0 / 0 \| tie \(within the spread\) \|", report)
 
 

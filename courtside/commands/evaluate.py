@@ -177,7 +177,17 @@ def summary_text(models: dict) -> str:
             v = models[m]["summary"].get(key, float("nan"))
             cells.append(f"{_fmt(v, '.2f') + ' ' + _verdict(v, ok, 'ok', 'NO'):>12}")
         lines.append(f"{label:48.48} {'':>9} " + " ".join(cells))
+    for m, diffs in paired(models, labels).items():  # each further model against the first, run by run
+        verdicts = [f"{key} {_verdict_word(d)} ({_fmt(d['mean'], '+.3g')})" for key, d in diffs.items()]
+        lines.append(f"{m} against {labels[0]}, paired: " + ", ".join(verdicts))
     return "\n".join(lines)
+
+
+def _verdict_word(d: dict) -> str:
+    """A paired difference's verdict (lower is better): better / worse when its interval leaves out 0."""
+    if not d["runs"]:
+        return "n/a"
+    return "better" if d["high"] < 0 else "worse" if d["low"] > 0 else "tie"
 
 
 def write_report(out: Path, models: dict, presets, styles, args) -> Path:
@@ -271,8 +281,7 @@ def _paired_section(models: dict, pairs: dict, first: str) -> list:
         for key, d in diffs.items():
             label, unit, spec = rows.get(key, (key, "", ".3g"))
             spec = spec if d["runs"] else ".3g"
-            verdict = ("n/a" if not d["runs"] else "better" if d["high"] < 0 else "worse" if d["low"] > 0
-                       else "tie (within the spread)")
+            verdict = _verdict_word(d).replace("tie", "tie (within the spread)")
             md.append(f"| {m} | {label} | {unit} | {_fmt(models[m]['summary'].get(key), spec)} | "
                       f"{_fmt(d['mean'], '+' + spec)} | {_fmt(d['low'], '+' + spec)} .. {_fmt(d['high'], '+' + spec)} | "
                       f"{d['lower']} / {d['higher']} | {verdict} |")
