@@ -134,6 +134,8 @@ def run(args: argparse.Namespace) -> int:
             groups = harness.group_measures(runs)
             models[label] = {"path": str(path), "mocap": mocap, "runs": runs, "groups": groups,
                              "summary": harness.summary(runs, groups), "seconds": time.perf_counter() - started}
+        for label, diffs in paired(models).items():  # once, for the report, results.json and the summary
+            models[label]["paired"] = diffs
         if args.contact_sheets:
             _contact_sheets(args.out, models)
         report = write_report(args.out, models, presets, styles, args)
@@ -177,8 +179,8 @@ def summary_text(models: dict) -> str:
             v = models[m]["summary"].get(key, float("nan"))
             cells.append(f"{_fmt(v, '.2f') + ' ' + _verdict(v, ok, 'ok', 'NO'):>12}")
         lines.append(f"{label:48.48} {'':>9} " + " ".join(cells))
-    for m, diffs in paired(models, labels).items():  # each further model against the first, run by run
-        verdicts = [f"{key} {_verdict_word(d)} ({_fmt(d['mean'], '+.3g')})" for key, d in diffs.items()]
+    for m in labels[1:]:  # each further model against the first, run by run
+        verdicts = [f"{key} {_verdict_word(d)} ({_fmt(d['mean'], '+.3g')})" for key, d in models[m]["paired"].items()]
         lines.append(f"{m} against {labels[0]}, paired: " + ", ".join(verdicts))
     return "\n".join(lines)
 
@@ -218,8 +220,7 @@ def write_report(out: Path, models: dict, presets, styles, args) -> Path:
             v = models[m]["summary"].get(key, float("nan"))
             cells.append(f"{_fmt(v, '.2f')} {_verdict(v, ok, 'pass', '**fail**')}")
         md.append(f"| {label} | " + " | ".join(cells) + " |")
-    pairs = paired(models, labels)
-    md += _paired_section(models, pairs, labels[0])
+    md += _paired_section(models, labels)
     md += ["", "## Styles against no style (mean over presets; ratio of the style's value to no style's)", "",
            "| model | style | velocity RMSE | facing RMSE | t90 | diversity (cm) |", "|---|---|---:|---:|---:|---:|"]
     for m in labels:
@@ -244,43 +245,39 @@ def write_report(out: Path, models: dict, presets, styles, args) -> Path:
                    "mocap": models[m]["mocap"].measures, "held_out": models[m]["mocap"].clip_names,
                    "runs": [{"preset": r.preset, "style": r.style, "seed": r.seed, **r.measures}
                             for r in models[m]["runs"]]} for m in labels}
-    for m, diffs in pairs.items():
-        results[m]["paired_against_first"] = diffs
+    for m in labels[1:]:
+        results[m]["paired_against_first"] = models[m]["paired"]
     write_text_atomic(out / "results.json", json.dumps(results, indent=1, default=_json_number))
     return path
 
 
-def paired(models: dict, labels: list) -> dict:
-    """label -> key -> `metrics.paired_difference` of that model against the first, over the runs
-    both have (the same preset x style x seed)."""
+def paired(models: dict) -> dict:
+    """label -> key -> `metrics.paired_difference` of each further model against the first, over
+    the runs both have (the same preset x style x seed)."""
     from addon.core.evaluation.metrics import paired_difference
 
-    def values(m, key):
-        return {(r.preset, r.style, r.seed): r.measures.get(key, float("nan")) for r in models[m]["runs"]}
-
+    by_run = {m: {(r.preset, r.style, r.seed): r.measures for r in model["runs"]} for m, model in models.items()}
+    first, *others = list(models)
     out = {}
-    for m in labels[1:]:
-        out[m] = {}
-        for key in PAIRED:
-            a, b = values(labels[0], key), values(m, key)
-            runs = [k for k in a if k in b]
-            out[m][key] = paired_difference([a[k] for k in runs], [b[k] for k in runs])
+    for m in others:
+        runs = [k for k in by_run[first] if k in by_run[m]]
+        out[m] = {key: paired_difference([by_run[first][k].get(key, math.nan) for k in runs],
+                                         [by_run[m][k].get(key, math.nan) for k in runs]) for key in PAIRED}
     return out
 
 
-def _paired_section(models: dict, pairs: dict, first: str) -> list:
-    if not pairs:
+def _paired_section(models: dict, labels: list) -> list:
+    if len(labels) < 2:
         return []
     rows = {key: (label, unit, spec) for key, label, unit, spec in ROWS}
-    md = ["", f"## Paired against `{first}` (the same runs; lower is better)", "",
+    md = ["", f"## Paired against `{labels[0]}` (the same runs; lower is better)", "",
           "Each run's value minus the first model's in the same preset x style x seed, the mean and its "
           "95 % bootstrap interval: a difference whose interval holds 0 is within the run-to-run spread.", "",
           "| model | metric | unit | its mean | minus the first's | 95 % interval | runs lower / higher | verdict |",
           "|---|---|---|---:|---:|---:|---:|---|"]
-    for m, diffs in pairs.items():
-        for key, d in diffs.items():
+    for m in labels[1:]:
+        for key, d in models[m]["paired"].items():
             label, unit, spec = rows.get(key, (key, "", ".3g"))
-            spec = spec if d["runs"] else ".3g"
             verdict = _verdict_word(d).replace("tie", "tie (within the spread)")
             md.append(f"| {m} | {label} | {unit} | {_fmt(models[m]['summary'].get(key), spec)} | "
                       f"{_fmt(d['mean'], '+' + spec)} | {_fmt(d['low'], '+' + spec)} .. {_fmt(d['high'], '+' + spec)} | "
