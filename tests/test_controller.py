@@ -483,6 +483,71 @@ def test_a_ball_gathered_overhead_before_the_press_is_shot_not_dribbled_down():
     assert ball[press:release, 2].min() > 1.0  # held up there: never thrown down at the floor
 
 
+@pytest.mark.skipif(not DEFAULT.exists(), reason="needs presets/models/default.npz")
+def test_a_shot_press_while_the_ball_bounces_loose_throws_nothing():
+    """Showcase, lively seed 10: shoot is pressed while the ball bounces 85 cm from both palms (still
+    the character's, inside its control radius). The armed shot's lift was read off the bounce and
+    the ball, at the top of it, was thrown at the rim from there: it leapt 22 cm a frame in mid-air
+    with no hand near. A shot leaves from the hands."""
+    bundle = load_bundle(DEFAULT)
+    ball, _, gap = _ball_track(bundle, "showcase", get_style("lively").with_seed(10))
+    rise = np.diff(ball[:, 2])  # (a leap from falling to 12 cm a frame up, 40 cm above the floor)
+    leaps = np.flatnonzero((rise[1:] > 0.12) & (rise[:-1] < 0.0) & (ball[1:-1, 2] > 0.4) & (gap[1:-1] > 0.5))
+    assert len(leaps) == 0, leaps / 30
+
+
+def _hand_on_ball(palm_z: np.ndarray, contact: np.ndarray):
+    """A ball at 0.8 m falling at 1.5 m/s in one palm (the other far away) moving through the heights
+    `palm_z` (F,) straight above or below it with the predicted hand contacts `contact` (F,), the
+    network's ball on that palm, through the ball stage's held-ball step: the ball's heights (F,)."""
+    from types import SimpleNamespace
+
+    from addon.core.contacts import CONTACT_BONES
+    from addon.core.runtime import ball_physics as bp
+    from addon.core.runtime.state import CharacterState
+
+    s = ControllerSettings()
+    st = CharacterState.start(1, 1, 1, len(CONTACT_BONES), 5)
+    st.traj[0, :, bp.TRAJ_DIRECTION] = [1.0, 0.0]
+    st.ball_pos[0], st.ball_vel[0] = [0.3, 0.0, 0.8], [0.0, 0.0, -1.5]
+    st.hand_weight[0], st.dribble_top[0] = 1.0, 0.9
+    heights = []
+    for z, c in zip(palm_z, contact):
+        palms = np.array([[0.3, 0.8, 0.5], [0.3, 0.0, z]])
+        on_palm = palms[1] - np.sign(z - st.ball_pos[0, 2]) * np.array([0.0, 0.0, s.ball_radius + 0.01])
+        st.contacts[0, bp.HAND_CONTACTS] = [0.0, c]
+        frame = SimpleNamespace(net=np.array([True]), net_pos=on_palm[None], net_vel=np.zeros((1, 3)),
+                                palms=palms[None], facing=np.array([[1.0, 0.0]]), neck_z=None, legs=None)
+        bp._carry(st, s, frame, 0, 0, None)
+        heights.append(st.ball_pos[0, 2])
+    return np.array(heights)
+
+
+def test_a_palm_on_top_that_lets_go_and_takes_the_ball_back_has_pushed_it():
+    """A hand on top of a ball it pushes down lets go (its contact fading to 0.25 and the palm lifting
+    15 cm off the ball) and then takes it back on the way down (contact rising again): it pulled
+    the ball back up from above, a mid-air yo-yo (lmp70 turn subtle 2, docs/evaluation.md "Session
+    14"). A palm on top cannot lift a ball: it has pushed it, and no hand takes the pushed ball
+    before it has bounced. A palm under the ball, or two palms, still lift it."""
+    from addon.core.runtime.ball_physics import lifts
+
+    s = ControllerSettings()
+    r = s.ball_radius
+    # the palm goes down with the ball, stops, lets go and comes back up: 1.5 m/s down .. 0.6 up
+    palm = 0.8 + r + 0.01 + np.cumsum([-0.05, -0.05, -0.05, -0.02, 0.0, 0.0, 0.01, 0.02, 0.02, 0.02, 0.02])
+    contact = np.array([0.9, 0.9, 0.9, 0.35, 0.25, 0.2, 0.2, 0.25, 0.35, 0.45, 0.55])
+    heights = _hand_on_ball(palm, contact)
+    low = int(np.argmin(heights))
+    assert np.all(np.diff(heights[:low + 1]) < 0.0) and heights[low] < r + 0.06, heights  # to the floor
+    # (before: it turned at 0.53 m and went back up with the palm)
+    under = _hand_on_ball(palm - 2 * (r + 0.01), contact)  # the same hand under the ball lifts it
+    assert under[-1] > under.min() + 0.03
+    ball, palms = np.array([0.0, 0.0, 0.6]), np.array([[0.3, 0.0, 0.6], [0.0, 0.0, 0.6 + 0.9 * r]])
+    assert not lifts(s, palms, np.array([0.0, 0.9]), ball) and not lifts(s, palms, np.array([0.01, 0.9]), ball)
+    assert lifts(s, palms, np.array([0.9, 0.0]), ball)  # the one beside it holds
+    assert lifts(s, palms, np.array([0.1, 0.9]), ball)  # pressed between two palms
+
+
 def test_ball_is_pushed_out_of_the_torso(tiny):
     bundle, skeleton = tiny
     c = settled(bundle, skeleton)

@@ -58,6 +58,8 @@ DRIBBLE_MIN_REACH_M = 0.25  # a dribble comes up at least this far out from the 
 DRIBBLE_LEG_MARGIN = 0.03
 GRIP_REACHED, GRIP_PULLS = 0.4, 0.2  # the grip at which the palm is on the ball / from which it moves it
 GRIP_LETTING_GO = 0.05  # a grip falling faster than this a frame lets go (the arm IK stops reaching)
+ON_TOP = 0.5  # a palm this far (x radius) above the ball's centre is on top of it (30 degrees up)
+TWO_HANDS_GRIP = 0.05  # each hand gripping at least this: the ball is held in both
 PALM_GAP_M = 0.01  # a held ball's surface this far from the palm centre (the fingers' pads)
 DRIBBLE_CLEAR_STEP_M, DRIBBLE_CLEAR_STEPS = 0.03, 12
 DRIBBLE_CLEAR_FROM = 3  # frames after the push (the ball is where the hand let it go before that)
@@ -140,7 +142,7 @@ def _one_ball(st, s, frame: _Frame, row: int, holder, catchers: np.ndarray, shar
     catcher = int(catchers[np.argmin(np.where(catching, near.min(axis=-1), np.inf))])  # the nearest
     # Caught: the catcher's hand takes the ball from where it is, through its grip (`_carry`), so
     # the ball never jumps to the network's.
-    st.hand_weight[catcher] = 0.0
+    st.hand_weight[catcher], st.pushed[catcher] = 0.0, False
     return catcher
 
 
@@ -148,7 +150,10 @@ def _carry(st, s, frame: _Frame, row: int, holder: int, shared: SharedBall | Non
     """A held ball for one frame; False when it leaves the hands (a shot, or the network let go)."""
     pos, vel = st.ball_pos[row], st.ball_vel[row]
     net = frame.net[holder]
-    if _shot_leaves(st, s, holder, pos[2] - s.floor, vel[2], net):
+    # (a shot leaves from the hands: an armed press while the ball is out of their reach, bouncing
+    # loose, throws nothing; thrown from there it would leap up off the floor in mid-air)
+    in_hands = not s.free_ball_physics or bool(palm_nearness(s, frame.palms[holder], pos, s.hand_reach_m).any())
+    if in_hands and _shot_leaves(st, s, holder, pos[2] - s.floor, vel[2], net):
         _shoot(st, s, frame, holder, pos, vel)
         return False
     if shared is not None and shared.handover_left > 0:  # just stolen: from the stealer's palm to its network's ball
@@ -171,6 +176,9 @@ def _carry(st, s, frame: _Frame, row: int, holder: int, shared: SharedBall | Non
     palms, contact = frame.palms[holder], st.contacts[holder, HAND_CONTACTS]
     # (a hand holds the ball where the network has its own ball in that hand too)
     grips = np.minimum(hand_grips(s, palms, contact, pos), hand_grips(s, palms, contact, frame.net_pos[holder]))
+    st.pushed[holder] &= vel[2] <= 0.0
+    if st.pushed[holder] and s.free_ball_physics:
+        grips[:] = 0.0  # pushed down: the hand meets it again on its way back up, not on its way down
     grip = float(grips.max()) if s.free_ball_physics else 1.0
     w = grip if grip <= before else min(grip, before + FRAME_S / max(s.grip_blend_s, 1e-6))
     st.hand_weight[holder] = w
@@ -179,6 +187,16 @@ def _carry(st, s, frame: _Frame, row: int, holder: int, shared: SharedBall | Non
     # the ball touches it before it moves it.
     # (letting go, the palm stays with the network's hand: the IK only ever reaches for the ball)
     reaching = s.free_ball_physics and grip >= before - GRIP_LETTING_GO
+    if s.free_ball_physics:
+        # A palm on top of a ball on its way down that has let go (its grip falling, the palm off the
+        # ball's surface) and then takes it back has pushed it (`lifts`): the push below, not a pull
+        # back up from above (a mid-air yo-yo).
+        falling_under = vel[2] < 0.0 and not lifts(s, palms, grips, pos)
+        if falling_under and st.letting_go[holder] and reaching and grip > before:
+            st.hand_weight[holder] = w = 0.0
+            reaching = False
+        off = length(palms[int(np.argmax(grips))] - pos) - s.ball_radius > s.hand_hold_m
+        st.letting_go[holder] = falling_under and w > 0.0 and (st.letting_go[holder] or (not reaching and off))
     st.hand_grip[holder] = clip(np.minimum(grips, w) / GRIP_REACHED, 0.0, 1.0) if reaching else 0.0
     w, held = (_pull(w), _pull(before)) if s.free_ball_physics else (1.0, 1.0)
     if w > 0.0 and (held == 0.0 or pos[2] >= st.dribble_top[holder]):  # the top of this touch so far
@@ -198,6 +216,7 @@ def _carry(st, s, frame: _Frame, row: int, holder: int, shared: SharedBall | Non
         st.shot_clock[holder] = NOT_ARMED
         side = int(np.argmin(length(frame.palms[holder] - pos)))
         dribble_push(st, s, row, holder, side, frame.legs)
+        st.pushed[holder] = True
     start = pos.copy()
     if s.free_ball_physics:  # only a palm at the ball moves it (a hand reaching for it does not yet)
         w *= _touching(s, palms, grips, pos)
@@ -262,6 +281,19 @@ def _touching(s, palms: np.ndarray, grips: np.ndarray, ball: np.ndarray) -> floa
     30 cm away stops and turns in mid-air."""
     near = palm_nearness(s, palms, ball, s.hand_hold_m + s.hand_ik_max_m)
     return float(np.max(np.where(grips > 0.0, near, 0.0)))
+
+
+def lifts(s, palms: np.ndarray, grips: np.ndarray, ball: np.ndarray) -> bool:
+    """Whether the hands holding the ball can lift it: a palm under it or at its side can, as can two
+    palms pressing it between them (each gripping at least TWO_HANDS_GRIP); the holding palm on top of
+    it (centre above ON_TOP of the radius over the ball's centre) only presses it down, so when it
+    lets go and takes it back on its way down it has pushed the ball (`_carry`). Left to it, such a
+    hand pulled the ball back up from 15 cm above it: a mid-air yo-yo. (Holding every ball under a
+    palm on top to this was tried: the bounce tops sank below the network's hands and a third of the
+    runs lost the ball, docs/evaluation.md "Session 14".)"""
+    if np.all(grips >= TWO_HANDS_GRIP):
+        return True
+    return bool(palms[int(np.argmax(grips)), 2] - ball[2] <= ON_TOP * s.ball_radius)
 
 
 def _pull(grip: float) -> float:

@@ -60,6 +60,8 @@ class CharacterState:
     hand_reach: np.ndarray  # (N, 2) how much it is (the arm IK's weight, following hand_grip smoothly)
     dribble_top: np.ndarray  # (N,) the highest the ball's centre was in the hand this touch (a push returns it there)
     dribble_spot: np.ndarray  # (N, 2) where on the floor it was then, in the root frame
+    pushed: np.ndarray  # (N,) a dribble push's ball on its way down (no hand takes it before the bounce)
+    letting_go: np.ndarray  # (N,) a palm on top is letting go of the ball on its way down
     contacts: np.ndarray  # (N, C) predicted contacts, 0..1
     actions: np.ndarray  # (N, 5) predicted actions
     # foot locks
@@ -91,6 +93,7 @@ class CharacterState:
             ball_pos=zeros((n, 3)), ball_vel=zeros((n, 3)), since_release=np.full(n, NEVER_S), shoot_time=zeros(n),
             shot_clock=np.full(n, -1.0), shot_low=np.full(n, NEVER_S), shot_high=np.full(n, -NEVER_S),
             hand_weight=zeros(n), hand_grip=zeros((n, 2)), hand_reach=zeros((n, 2)), dribble_top=zeros(n), dribble_spot=zeros((n, 2)),
+            pushed=zeros(n, dtype=bool), letting_go=zeros(n, dtype=bool),
             contacts=zeros((n, contacts)), actions=zeros((n, labels)), lock_pos=zeros((n, 2, 3)),
             lock_weight=zeros((n, 2)), locked=zeros((n, 2), dtype=bool), unlocked_s=zeros((n, 2)), plant_weight=zeros((n, 2)), hip_need=np.full(n, -1e3), hip_drop=zeros(n),
             root_translation=zeros((n, 3)), g_rot=np.broadcast_to(quat.identity(), (n, joints, 4)).copy(),
