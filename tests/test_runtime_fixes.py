@@ -384,7 +384,7 @@ def test_the_hand_meets_the_ball_at_the_top_of_each_bounce(default, preset, gap_
     assert m["ball_in_leg_pct"] < 2.0
 
 
-def _turn_with_and_without_ik(bundle, skeleton, monkeypatch, seconds=6.0):
+def _turn_with_and_without_ik(bundle, skeleton, monkeypatch, seconds=6.0, settings=None):
     """The shipped turn preset's first `seconds`, with foot IK and without: per frame the state's
     locks, the feet, and the network's toes the IK was given (recorded by wrapping the real
     `lock_feet`; the runs drift apart by a few cm as the ball meets the IK'd legs)."""
@@ -397,7 +397,7 @@ def _turn_with_and_without_ik(bundle, skeleton, monkeypatch, seconds=6.0):
         return lock_feet(st, rig, s, g_rot, g_pos, toes)
 
     values = load_control_preset("turn").frames(FPS, seconds)
-    c = Controller(bundle, skeleton, positions=[[0.0, 0.0, 0.0]])
+    c = Controller(bundle, skeleton, positions=[[0.0, 0.0, 0.0]], settings=settings)
     raw = Controller(bundle, skeleton, positions=[[0.0, 0.0, 0.0]], settings=ControllerSettings(foot_ik=False))
     monkeypatch.setattr(pose, "lock_feet", recording)
     soles, rows = foot_soles(c.rig), []
@@ -446,3 +446,25 @@ def test_a_lock_the_body_leaves_steps_and_a_released_foot_swings_above_the_floor
     network = metrics.skating(r["raw"], r["raw"][..., 2] - s.floor, FPS)
     print(f"turn skating (each foot's own floor): {own:.3f} m/s with the locks, the network's own {network:.3f}")
     assert own < 0.8 * network
+
+
+def test_a_foot_swept_over_the_floor_unlocked_clears_it(default, monkeypatch):
+    """The turn's network sweeps unlocked toes over the floor at 1.4-4.7 m/s within 2 cm of it (79 %
+    of the turn's skating, docs/evaluation.md "Session 13"). A swinging foot clears the floor: an
+    unlocked foot end moving faster than swing_speed_m_s[1] has its lowest sole point at least
+    swing_clearance_m up (ramped in from swing_speed_m_s[0]), and the turn's skating halves."""
+    from addon.core.evaluation import metrics
+
+    bundle, skeleton = default
+    c, r = _turn_with_and_without_ik(bundle, skeleton, monkeypatch)
+    s = c.settings
+    free = (r["w"][1:] <= 0.0) & (r["w"][:-1] <= 0.0) & ~r["locked"][1:]
+    speed = np.linalg.norm(np.diff(r["toes"][..., :2], axis=0), axis=-1) * FPS
+    swept = free & (speed >= s.swing_speed_m_s[1])
+    assert swept.sum() >= 10
+    assert (r["lowest"][1:][swept] >= s.floor + s.swing_clearance_m - 1e-4).all()
+    heights = r["feet"][..., 2] - s.floor
+    _, flat = _turn_with_and_without_ik(bundle, skeleton, monkeypatch,
+                                        settings=ControllerSettings(swing_clearance_m=0.0))
+    scraping = metrics.skating(flat["feet"], flat["feet"][..., 2] - s.floor, FPS)
+    assert metrics.skating(r["feet"], heights, FPS) < 0.6 * scraping

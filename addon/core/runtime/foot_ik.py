@@ -217,6 +217,15 @@ def lock_feet(st, rig, s, g_rot, g_pos, toes) -> bool:
         lift = np.where(swing, (s.spin_swing_lift_m * st.spin_weight * st.pivot_weight)[:, None], 0.0)
         target[..., 2] += lift
         moving |= lift > 0
+    # Swept over the floor unlocked: the foot clears it (its lowest sole point swing_clearance_m up).
+    sweep = toe[..., :2] - st.toe_last[:, sides, :2]
+    speed = np.where(st.toe_known[:, None], np.sqrt(np.add.reduce(sweep * sweep, axis=-1)) / FRAME_S, 0.0)
+    st.toe_last[:, sides], st.toe_known[:] = toe, True
+    low, high = s.swing_speed_m_s
+    clearance = np.where(grow, 0.0, s.swing_clearance_m * smoothstep((speed - low) / max(high - low, 1e-6)))
+    if clearance.any():
+        target[..., 2] = np.maximum(target[..., 2], toe[..., 2] - drop + clearance)
+        moving |= clearance > 0
     active = moving & np.any(np.abs(target - toe) > 1e-6, axis=-1)
     st.hip_need = np.full(len(g_rot), NO_HIP_NEED)
     if not active.any():

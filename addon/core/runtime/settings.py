@@ -53,6 +53,11 @@ class ControllerSettings:
     # at most release_lift_max_m), so a released foot swings through the air, not along the floor.
     release_lift_per_m: float = 0.15
     release_lift_max_m: float = 0.12
+    # A foot the network sweeps over the floor unlocked (its end moving faster than swing_speed_m_s[0]
+    # horizontally, fully from [1]) is lifted so that its lowest sole point clears the floor by
+    # swing_clearance_m: a swinging foot does not scrape along the floor (the skating measure's 2.5 cm).
+    swing_clearance_m: float = 0.03
+    swing_speed_m_s: tuple = (0.5, 1.5)
     ball_radius: float = BALL_RADIUS_M
     restitution: float = 0.85
     gravity: float = GRAVITY

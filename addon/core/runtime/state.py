@@ -69,6 +69,8 @@ class CharacterState:
     lock_weight: np.ndarray  # (N, 2)
     locked: np.ndarray  # (N, 2) a contact holds the lock
     unlocked_s: np.ndarray  # (N, 2) seconds since it let go
+    toe_last: np.ndarray  # (N, 2, 3) the network's foot ends last frame (their speed: a swing's clearance)
+    toe_known: np.ndarray  # (N,) toe_last holds a frame
     plant_weight: np.ndarray  # (N, 2) how far a locked foot is brought down onto the floor, 0..1
     hip_need: np.ndarray  # (N,) how much lower the hips had to be for the planted feet (-1e3: none planted)
     hip_drop: np.ndarray  # (N,) how far the hips are lowered for them
@@ -95,7 +97,8 @@ class CharacterState:
             hand_weight=zeros(n), hand_grip=zeros((n, 2)), hand_reach=zeros((n, 2)), dribble_top=zeros(n), dribble_spot=zeros((n, 2)),
             pushed=zeros(n, dtype=bool), letting_go=zeros(n, dtype=bool),
             contacts=zeros((n, contacts)), actions=zeros((n, labels)), lock_pos=zeros((n, 2, 3)),
-            lock_weight=zeros((n, 2)), locked=zeros((n, 2), dtype=bool), unlocked_s=zeros((n, 2)), plant_weight=zeros((n, 2)), hip_need=np.full(n, -1e3), hip_drop=zeros(n),
+            lock_weight=zeros((n, 2)), locked=zeros((n, 2), dtype=bool), unlocked_s=zeros((n, 2)), toe_last=zeros((n, 2, 3)),
+            toe_known=zeros(n, dtype=bool), plant_weight=zeros((n, 2)), hip_need=np.full(n, -1e3), hip_drop=zeros(n),
             root_translation=zeros((n, 3)), g_rot=np.broadcast_to(quat.identity(), (n, joints, 4)).copy(),
             g_pos=zeros((n, joints, 3)))
 
