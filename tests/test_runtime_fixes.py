@@ -458,6 +458,7 @@ def test_a_foot_swept_over_the_floor_unlocked_clears_it(default, monkeypatch):
     bundle, skeleton = default
     c, r = _turn_with_and_without_ik(bundle, skeleton, monkeypatch)
     s = c.settings
+    assert (r["w"] >= 0.0).all() and (r["w"] <= 1.0).all()  # (a step's weight went to -0.17)
     free = (r["w"][1:] <= 0.0) & (r["w"][:-1] <= 0.0) & ~r["locked"][1:]
     speed = np.linalg.norm(np.diff(r["toes"][..., :2], axis=0), axis=-1) * FPS
     swept = free & (speed >= s.swing_speed_m_s[1])

@@ -192,7 +192,8 @@ def lock_feet(st, rig, s, g_rot, g_pos, toes) -> bool:
     release = np.minimum(previous, np.maximum(previous - FRAME_S / s.lock_blend_out_s, lifted))
     release = np.minimum(release, clip(1.0 - unlocked / s.lock_hold_s, 0.0, 1.0))
     # A step is over in step_s (the toe it swings after stays on the floor: nothing else ends it sooner).
-    release = np.where(stepping, np.minimum(release, previous - FRAME_S / max(s.step_s, 1e-6)), release)
+    stepped = np.maximum(np.minimum(release, previous - FRAME_S / max(s.step_s, 1e-6)), 0.0)
+    release = np.where(stepping, stepped, release)
     # A lock starts where the toe is shown, so it holds at once (no blend in, no jump).
     w = np.where(grow, 1.0, release)
     st.lock_weight[:, sides] = w
