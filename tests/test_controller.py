@@ -496,10 +496,12 @@ def test_a_shot_press_while_the_ball_bounces_loose_throws_nothing():
     assert len(leaps) == 0, leaps / 30
 
 
-def _hand_on_ball(palm_z: np.ndarray, contact: np.ndarray):
+def _hand_on_ball(palm_z: np.ndarray, contact: np.ndarray, beside: float = 0.0, shown_off: float = 0.0):
     """A ball at 0.8 m falling at 1.5 m/s in one palm (the other far away) moving through the heights
-    `palm_z` (F,) straight above or below it with the predicted hand contacts `contact` (F,), the
-    network's ball on that palm, through the ball stage's held-ball step: the ball's heights (F,)."""
+    `palm_z` (F,) straight above or below it (or `beside` m to its side) with the predicted hand
+    contacts `contact` (F,), the network's ball on that palm, through the ball stage's held-ball
+    step; the palm shown where the network has it, or `shown_off` m farther out (the arm's IK not
+    there yet): the ball's heights (F,)."""
     from types import SimpleNamespace
 
     from addon.core.contacts import CONTACT_BONES
@@ -513,9 +515,13 @@ def _hand_on_ball(palm_z: np.ndarray, contact: np.ndarray):
     st.hand_weight[0], st.dribble_top[0] = 1.0, 0.9
     heights = []
     for z, c in zip(palm_z, contact):
-        palms = np.array([[0.3, 0.8, 0.5], [0.3, 0.0, z]])
-        on_palm = palms[1] - np.sign(z - st.ball_pos[0, 2]) * np.array([0.0, 0.0, s.ball_radius + 0.01])
+        palms = np.array([[0.3, 0.8, 0.5], [0.3 + beside, 0.0, z]])
+        if beside:
+            on_palm = palms[1] - [np.sign(beside) * (s.ball_radius + 0.01), 0.0, 0.0]
+        else:
+            on_palm = palms[1] - np.sign(z - st.ball_pos[0, 2]) * np.array([0.0, 0.0, s.ball_radius + 0.01])
         st.contacts[0, bp.HAND_CONTACTS] = [0.0, c]
+        st.palms_shown[0] = palms + [0.0, -shown_off, 0.0]
         frame = SimpleNamespace(net=np.array([True]), net_pos=on_palm[None], net_vel=np.zeros((1, 3)),
                                 palms=palms[None], facing=np.array([[1.0, 0.0]]), neck_z=None, legs=None)
         bp._carry(st, s, frame, 0, 0, None)
@@ -546,6 +552,22 @@ def test_a_palm_on_top_that_lets_go_and_takes_the_ball_back_has_pushed_it():
     assert not lifts(s, palms, np.array([0.0, 0.9]), ball) and not lifts(s, palms, np.array([0.01, 0.9]), ball)
     assert lifts(s, palms, np.array([0.9, 0.0]), ball)  # the one beside it holds
     assert lifts(s, palms, np.array([0.1, 0.9]), ball)  # pressed between two palms
+
+
+def test_a_falling_ball_turns_back_up_only_at_a_palm_shown_at_it():
+    """A hand taking the falling ball over from the side (its grip growing, the palm 15-25 cm off
+    the ball and the arm's IK not there yet) drew it back up in mid-air (default, turn `loose` 9
+    and `subtle` 4: the ball stopped at 0.3-0.5 m). It falls on until the palm is shown at it;
+    a palm shown at it still catches and lifts it."""
+    r = ControllerSettings().ball_radius
+    # the palm beside the ball at its height, the network's ball on it, the hand predicting contact
+    palm = 0.8 - np.cumsum([0.05, 0.05, 0.05, 0.04, 0.03, 0.02, 0.01, 0.0])
+    contact = np.full(len(palm), 0.9)
+    off = _hand_on_ball(palm, contact, beside=r + 0.01, shown_off=0.18)
+    low = int(np.argmin(off))
+    assert np.all(np.diff(off[:low + 1]) < 0.0) and off[low] < r + 0.06, off  # to the floor (before: back up)
+    at = _hand_on_ball(palm, contact, beside=r + 0.01)
+    assert at[-1] > off[-1] + 0.05 and np.diff(at)[-1] >= -0.011  # caught: the hand's 1 cm a frame
 
 
 def test_ball_is_pushed_out_of_the_torso(tiny):
@@ -849,7 +871,9 @@ def test_shared_ball_shots_free_the_ball_for_everyone(tiny):
     bundle, skeleton = tiny
     c = Controller(bundle, skeleton, characters=2, positions=[[0.0, 0.0], [0.0, 3.0]], shared_ball=True)
     assert c.owner == 0
-    results = [c.step(DT, [{"hold": 1.0, "shoot": 1.0 if 5 <= f < 30 else 0.0}, {}]) for f in range(70)]  # (shot within 1.2 s)
+    # (pressed once the tiny network's hands have the ball: in the first frames they are 23 cm off it
+    # and it falls out of them into a dribble; the shot leaves within the 1.2 s window)
+    results = [c.step(DT, [{"hold": 1.0, "shoot": 1.0 if 15 <= f < 40 else 0.0}, {}]) for f in range(90)]
     assert results[-1][0].owner is None and results[-1][1].owner is None
     assert all(r[0].ball_free and not r[0].has_ball for r in results[-20:])
     assert min(r[0].ball[2] for r in results) >= c.settings.ball_radius - 1e-9

@@ -5,10 +5,11 @@ A ball obeys physics unless a hand is on it. A ball under a character's control 
 network ball (w * position / w) only as far as a palm predicting hand contact is within
 `hand_reach_m` of its surface (`hand_grip`: the arm reaches for it) and the palm is at it (within
 `hand_hold_m` + the arm's reach `hand_ik_max_m`, `_touching`); otherwise it flies like a free ball:
-gravity, floor bounces with `restitution`, no turn in mid-air. A dribbling push (the hand letting go
-of a ball moving down) is given the downward speed whose bounce brings the ball back up to the hand
+gravity, floor bounces with `restitution`, no turn in mid-air (a falling ball turns back up only at
+a palm shown at it; a palm on top of it only pushes it, `lifts`). A dribbling push (the hand letting
+go of a ball moving down) is given the downward speed whose bounce brings the ball back up to the hand
 that pushed it (`dribble_release_speed`), aimed where the hand will be and clear of the legs, as a
-player's push does (and ends an armed shot). A shot releases it into a ballistic flight
+player's push does (and ends an armed shot). A shot releases it from the hands into a ballistic flight
 (`shot_velocity`), at the top of the lift or when the hands let go there; when the network
 lets go it drops with its last velocity; a free ball bounces and rolls, and is caught by a character
 predicting hand contact near it. Never below the floor (z >= radius), never inside a torso (a
@@ -60,6 +61,7 @@ GRIP_REACHED, GRIP_PULLS = 0.4, 0.2  # the grip at which the palm is on the ball
 GRIP_LETTING_GO = 0.05  # a grip falling faster than this a frame lets go (the arm IK stops reaching)
 ON_TOP = 0.5  # a palm this far (x radius) above the ball's centre is on top of it (30 degrees up)
 TWO_HANDS_GRIP = 0.05  # each hand gripping at least this: the ball is held in both
+SHOWN_SLACK_M = 0.02  # a palm shown this much farther than holding distance is still at the ball (a frame's move)
 PALM_GAP_M = 0.01  # a held ball's surface this far from the palm centre (the fingers' pads)
 DRIBBLE_CLEAR_STEP_M, DRIBBLE_CLEAR_STEPS = 0.03, 12
 DRIBBLE_CLEAR_FROM = 3  # frames after the push (the ball is where the hand let it go before that)
@@ -218,6 +220,7 @@ def _carry(st, s, frame: _Frame, row: int, holder: int, shared: SharedBall | Non
         dribble_push(st, s, row, holder, side, frame.legs)
         st.pushed[holder] = True
     start = pos.copy()
+    falling, flight_z = vel[2] < 0.0, _flight(pos, vel, s, 1)[1, 2]
     if s.free_ball_physics:  # only a palm at the ball moves it (a hand reaching for it does not yet)
         w *= _touching(s, palms, grips, pos)
     if not ballistic_held(st, s, row, w):
@@ -237,6 +240,12 @@ def _carry(st, s, frame: _Frame, row: int, holder: int, shared: SharedBall | Non
     if s.free_ball_physics and grips.sum() > 0:
         low = max(low, float(palms[grips > 0, 2].min()) - s.ball_radius - PALM_GAP_M - s.hand_hold_m)
     goal[2] = min(goal[2], low)
+    # A falling ball is turned back up only by a palm shown at it (where the arm's IK put it last
+    # frame): a hand taking it over from the side, still 15-25 cm off, lets it fall on until it is.
+    if s.free_ball_physics and falling and goal[2] > flight_z:
+        shown = length(st.palms_shown[holder] - start) - s.ball_radius
+        if shown[int(np.argmax(grips))] > s.hand_hold_m + PALM_GAP_M + SHOWN_SLACK_M:
+            goal[2] = flight_z
     pos[:] = pos + (goal - pos) * w
     vel[:] = (pos - start) / FRAME_S if s.free_ball_physics else frame.net_vel[holder]
     return True

@@ -58,6 +58,7 @@ class CharacterState:
     hand_weight: np.ndarray  # (N,) how much the character's hands hold its ball, 0 (free flight) .. 1
     hand_grip: np.ndarray  # (N, 2) how much each palm wants onto the ball's surface (the ball stage), 0 .. 1
     hand_reach: np.ndarray  # (N, 2) how much it is (the arm IK's weight, following hand_grip smoothly)
+    palms_shown: np.ndarray  # (N, 2, 3) the palms as last shown (after the arm IK onto the ball)
     dribble_top: np.ndarray  # (N,) the highest the ball's centre was in the hand this touch (a push returns it there)
     dribble_spot: np.ndarray  # (N, 2) where on the floor it was then, in the root frame
     pushed: np.ndarray  # (N,) a dribble push's ball on its way down (no hand takes it before the bounce)
@@ -94,7 +95,8 @@ class CharacterState:
             local_rot=np.broadcast_to(quat.identity(), (n, joints, 4)).copy(), ball_free=zeros(n, dtype=bool),
             ball_pos=zeros((n, 3)), ball_vel=zeros((n, 3)), since_release=np.full(n, NEVER_S), shoot_time=zeros(n),
             shot_clock=np.full(n, -1.0), shot_low=np.full(n, NEVER_S), shot_high=np.full(n, -NEVER_S),
-            hand_weight=zeros(n), hand_grip=zeros((n, 2)), hand_reach=zeros((n, 2)), dribble_top=zeros(n), dribble_spot=zeros((n, 2)),
+            hand_weight=zeros(n), hand_grip=zeros((n, 2)), hand_reach=zeros((n, 2)), palms_shown=zeros((n, 2, 3)),
+            dribble_top=zeros(n), dribble_spot=zeros((n, 2)),
             pushed=zeros(n, dtype=bool), letting_go=zeros(n, dtype=bool),
             contacts=zeros((n, contacts)), actions=zeros((n, labels)), lock_pos=zeros((n, 2, 3)),
             lock_weight=zeros((n, 2)), locked=zeros((n, 2), dtype=bool), unlocked_s=zeros((n, 2)), toe_last=zeros((n, 2, 3)),
