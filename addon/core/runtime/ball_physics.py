@@ -220,7 +220,7 @@ def _carry(st, s, frame: _Frame, row: int, holder: int, shared: SharedBall | Non
         dribble_push(st, s, row, holder, side, frame.legs)
         st.pushed[holder] = True
     start = pos.copy()
-    falling, flight_z = vel[2] < 0.0, _flight(pos, vel, s, 1)[1, 2]
+    flight_z = _flight(pos, vel, s, 1)[1, 2] if vel[2] < 0.0 else None  # (falling: where it falls to)
     if s.free_ball_physics:  # only a palm at the ball moves it (a hand reaching for it does not yet)
         w *= _touching(s, palms, grips, pos)
     if not ballistic_held(st, s, row, w):
@@ -242,7 +242,7 @@ def _carry(st, s, frame: _Frame, row: int, holder: int, shared: SharedBall | Non
     goal[2] = min(goal[2], low)
     # A falling ball is turned back up only by a palm shown at it (where the arm's IK put it last
     # frame): a hand taking it over from the side, still 15-25 cm off, lets it fall on until it is.
-    if s.free_ball_physics and falling and goal[2] > flight_z:
+    if s.free_ball_physics and flight_z is not None and goal[2] > flight_z:
         shown = length(st.palms_shown[holder] - start) - s.ball_radius
         if shown[int(np.argmax(grips))] > s.hand_hold_m + PALM_GAP_M + SHOWN_SLACK_M:
             goal[2] = flight_z
@@ -298,8 +298,8 @@ def lifts(s, palms: np.ndarray, grips: np.ndarray, ball: np.ndarray) -> bool:
     it (centre above ON_TOP of the radius over the ball's centre) only presses it down, so when it
     lets go and takes it back on its way down it has pushed the ball (`_carry`). Left to it, such a
     hand pulled the ball back up from 15 cm above it: a mid-air yo-yo. (Holding every ball under a
-    palm on top to this was tried: the bounce tops sank below the network's hands and a third of the
-    runs lost the ball, docs/evaluation.md "Session 14".)"""
+    palm on top to this was tried: the bounce tops sank below the network's hands and 16 of the 84
+    evaluation runs lost the ball against 6, docs/runtime.md "The ball".)"""
     if np.all(grips >= TWO_HANDS_GRIP):
         return True
     return bool(palms[int(np.argmax(grips)), 2] - ball[2] <= ON_TOP * s.ball_radius)
