@@ -570,6 +570,21 @@ def test_a_falling_ball_turns_back_up_only_at_a_palm_shown_at_it():
     assert at[-1] > off[-1] + 0.05 and np.diff(at)[-1] >= -0.011  # caught: the hand's 1 cm a frame
 
 
+@pytest.mark.skipif(not DEFAULT.exists(), reason="needs presets/models/default.npz")
+def test_a_gather_that_slips_is_dribbled_back_up_and_shot():
+    """Showcase, lively seed 5: the ball, held in two weak hands at 1.27 m when shoot is pressed,
+    slips down; the grip falling under 0.2 on a falling ball is a dribble push, which ended the
+    armed shot: no shot left. The press stays armed through a push (a shot leaves only from the
+    hands), and the ball comes back up and is shot within the window, from the hands."""
+    bundle = load_bundle(DEFAULT)
+    c, values, results, gaps = _preset_take(bundle, "showcase", get_style("lively").with_seed(5))
+    ball, free = np.array([r.ball for r in results]), np.array([r.ball_free for r in results])
+    press = int(np.argmax(values[:, CHANNEL_NAMES.index("shoot")] > 0.5))
+    assert free[press:press + 37].any()  # within the 1.2 s window
+    release = press + int(np.argmax(free[press:]))
+    assert gaps[release - 1] < 0.2 and ball[release + 10, 2] > ball[release, 2] + 0.8  # from the hands, up
+
+
 def test_ball_is_pushed_out_of_the_torso(tiny):
     bundle, skeleton = tiny
     c = settled(bundle, skeleton)

@@ -9,7 +9,8 @@ gravity, floor bounces with `restitution`, no turn in mid-air (a falling ball tu
 a palm shown at it; a palm on top of it only pushes it, `lifts`). A dribbling push (the hand letting
 go of a ball moving down) is given the downward speed whose bounce brings the ball back up to the hand
 that pushed it (`dribble_release_speed`), aimed where the hand will be and clear of the legs, as a
-player's push does (and ends an armed shot). A shot releases it from the hands into a ballistic flight
+player's push does (an armed shot stays armed through it). A shot releases it from the hands into a
+ballistic flight
 (`shot_velocity`), at the top of the lift or when the hands let go there; when the network
 lets go it drops with its last velocity; a free ball bounces and rolls, and is caught by a character
 predicting hand contact near it. Never below the floor (z >= radius), never inside a torso (a
@@ -208,14 +209,16 @@ def _carry(st, s, frame: _Frame, row: int, holder: int, shared: SharedBall | Non
         # The hands let go of a ball on its way down. At the top of an armed shot's lift (risen
         # shot_lift_m, within SHOT_LET_GO_M of its highest), or above the neck (a gather that lifted
         # the ball overhead before the press leaves less than shot_lift_m to rise; nobody dribbles
-        # from there), it is the shot; else a dribble push, which ends the armed shot (thrown later,
-        # from the window's end, it would go up from hands no longer on it: a mid-air reversal).
+        # from there), it is the shot; else a dribble push. An armed shot stays armed through it,
+        # its lift measured afresh once the ball is back in the hands: a gather that slips out of
+        # weak hands is dribbled back up and shot (a shot leaves only from the hands, `in_hands`,
+        # so one thrown at the window's end never goes up from a bouncing ball).
         below = _below_lift_top(st, s, holder, pos[2] - s.floor)
         overhead = frame.neck_z is not None and pos[2] > frame.neck_z[holder]
         if st.shot_clock[holder] >= 0.0 and ((below is not None and below <= SHOT_LET_GO_M) or overhead):
             _shoot(st, s, frame, holder, pos, vel)
             return False
-        st.shot_clock[holder] = NOT_ARMED
+        st.shot_low[holder], st.shot_high[holder] = NEVER_S, -NEVER_S
         side = int(np.argmin(length(frame.palms[holder] - pos)))
         dribble_push(st, s, row, holder, side, frame.legs)
         st.pushed[holder] = True
