@@ -183,6 +183,7 @@ def _carry(st, s, frame: _Frame, row: int, holder: int, shared: SharedBall | Non
     if st.pushed[holder] and s.free_ball_physics:
         grips[:] = 0.0  # pushed down: the hand meets it again on its way back up, not on its way down
     grip = float(grips.max()) if s.free_ball_physics else 1.0
+    hand = int(np.argmax(grips))  # the holding palm
     w = grip if grip <= before else min(grip, before + FRAME_S / max(s.grip_blend_s, 1e-6))
     st.hand_weight[holder] = w
     # The grip first brings the palm onto the ball (the arm's IK, `pose.hands_to_ball`, full from
@@ -198,8 +199,8 @@ def _carry(st, s, frame: _Frame, row: int, holder: int, shared: SharedBall | Non
         if falling_under and st.letting_go[holder] and reaching and grip > before:
             st.hand_weight[holder] = w = 0.0
             reaching = False
-        off = length(palms[int(np.argmax(grips))] - pos) - s.ball_radius > s.hand_hold_m
-        st.letting_go[holder] = falling_under and w > 0.0 and (st.letting_go[holder] or (not reaching and off))
+        st.letting_go[holder] = falling_under and w > 0.0 and (
+            st.letting_go[holder] or (not reaching and length(palms[hand] - pos) - s.ball_radius > s.hand_hold_m))
     st.hand_grip[holder] = clip(np.minimum(grips, w) / GRIP_REACHED, 0.0, 1.0) if reaching else 0.0
     w, held = (_pull(w), _pull(before)) if s.free_ball_physics else (1.0, 1.0)
     if w > 0.0 and (held == 0.0 or pos[2] >= st.dribble_top[holder]):  # the top of this touch so far
@@ -246,8 +247,7 @@ def _carry(st, s, frame: _Frame, row: int, holder: int, shared: SharedBall | Non
     # A falling ball is turned back up only by a palm shown at it (where the arm's IK put it last
     # frame): a hand taking it over from the side, still 15-25 cm off, lets it fall on until it is.
     if s.free_ball_physics and flight_z is not None and goal[2] > flight_z:
-        shown = length(st.palms_shown[holder] - start) - s.ball_radius
-        if shown[int(np.argmax(grips))] > s.hand_hold_m + PALM_GAP_M + SHOWN_SLACK_M:
+        if length(st.palms_shown[holder, hand] - start) - s.ball_radius > s.hand_hold_m + PALM_GAP_M + SHOWN_SLACK_M:
             goal[2] = flight_z
     pos[:] = pos + (goal - pos) * w
     vel[:] = (pos - start) / FRAME_S if s.free_ball_physics else frame.net_vel[holder]

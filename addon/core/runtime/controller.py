@@ -322,7 +322,7 @@ class Controller:
         ball_physics.step_ball(st, self.rig, self.settings, out.ball, facing, shoot,
                                self.shared if self.shared_ball else None)
         hands_to_ball(st, self.rig, self.settings)
-        st.palms_shown = palms(self.rig, st.g_rot, st.g_pos)
+        st.palms_shown = self.palms()  # (where the next frame's ball stage finds the hands shown)
 
     def _apply_style(self, x_norm, target_velocity):
         """Style: the control block through the control autoencoder, its latent code moved by the

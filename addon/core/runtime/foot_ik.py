@@ -219,8 +219,7 @@ def lock_feet(st, rig, s, g_rot, g_pos, toes) -> bool:
         target[..., 2] += lift
         moving |= lift > 0
     # Swept over the floor unlocked: the foot clears it (its lowest sole point swing_clearance_m up).
-    sweep = toe[..., :2] - st.toe_last[:, sides, :2]
-    speed = np.where(st.toe_known[:, None], np.sqrt(np.add.reduce(sweep * sweep, axis=-1)) / FRAME_S, 0.0)
+    speed = np.where(st.toe_known[:, None], length(toe[..., :2] - st.toe_last[:, sides, :2]) / FRAME_S, 0.0)
     st.toe_last[:, sides], st.toe_known[:] = toe, True
     low, high = s.swing_speed_m_s
     clearance = np.where(grow, 0.0, s.swing_clearance_m * smoothstep((speed - low) / max(high - low, 1e-6)))
