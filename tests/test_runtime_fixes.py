@@ -205,6 +205,47 @@ def test_the_controller_pushes_the_ball_out_of_the_posed_legs(default):
         assert gaps.min() >= s.ball_radius - 1e-9
 
 
+@pytest.mark.parametrize("controlled", [False, True])
+def test_a_controlled_ball_slides_past_its_own_legs_and_a_loose_one_bounces_off(default, controlled):
+    """A ball the character controls (a dribble) is pushed out of its legs with its flight kept; a
+    loose ball loses its speed into a leg (`leg_restitution` 0)."""
+    bundle, skeleton = default
+    c = Controller(bundle, skeleton, positions=[[0.0, 0.0, 0.0]])
+    c.step(FRAME_S)
+    st, s = c.state, c.settings
+    a, b, radii = leg_capsules(st, c.rig, s)
+    shin = a.shape[1] - 1  # (the thighs first, then the shins)
+    axis = (b[0, shin] - a[0, shin]) / np.linalg.norm(b[0, shin] - a[0, shin])
+    mid = 0.5 * (a[0, shin] + b[0, shin])
+    side = mid - 0.5 * (a[0, shin - 1] + b[0, shin - 1])  # away from the other shin
+    side -= np.dot(side, axis) * axis
+    side /= np.linalg.norm(side)
+    st.ball_pos[0] = mid + side * 0.05  # 5 cm off the shin's axis, on its outer side
+    into = -side * 2.0 + np.array([0.0, 0.0, -3.0])  # a push down and into the shin
+    st.ball_vel[0] = into
+    push_out_of_legs(st, c.rig, s, False, np.array([controlled]))
+    gaps = ball_physics._capsule_gap(st.ball_pos[0][None], a[0], b[0]) - radii
+    assert gaps.min() >= s.ball_radius - 1e-9
+    if controlled:
+        np.testing.assert_allclose(st.ball_vel[0], into)
+    else:
+        normal = st.ball_pos[0] - (a[0, shin] + np.dot(st.ball_pos[0] - a[0, shin], axis) * axis)
+        assert np.dot(st.ball_vel[0], normal) == pytest.approx(0.0, abs=1e-9)  # the speed into the leg gone
+        np.testing.assert_allclose(np.dot(st.ball_vel[0], axis), np.dot(into, axis))  # along it kept
+
+
+def test_a_styled_showcase_turn_keeps_its_dribble(default):
+    """The showcase's left turn with `lively` seed 4: the crouched dribble's pushes and bounces graze
+    the network's legs, which knocked the ball away at 9 s (2.2 m/s from one leg hit, bounce tops
+    22 cm from the hand, the shot never taken); the dribble now slides past them and is kept."""
+    bundle, skeleton = default
+    _, _, m = synthesised(bundle, skeleton, "showcase", get_style("lively").with_seed(4))
+    assert m["apexes"] >= 10
+    assert m["apex_gap_cm"] < 5.0
+    assert m["midair_reversals"] == 0
+    assert m["ball_in_leg_pct"] < 2.0
+
+
 def _push_state(pivot_y: float):
     """One character walking along +x at 1 m/s whose right hand lets go of the ball in front of its
     right hip; the network's dribble pivot puts the ball's bounce `pivot_y` to the side (+: left)."""

@@ -116,8 +116,10 @@ def step_ball(st, rig, s, ball_out, facing, shoot, shared: SharedBall | None) ->
             a[1:] = a[0]
         st.ball_free[:] = shared.owner is None
     st.ball_pos[:, 2] = np.maximum(st.ball_pos[:, 2], s.floor + s.ball_radius)
+    # (whose legs a ball slides past: its controlling character's, `push_out_of_legs`)
+    controlled = ~st.ball_free if shared is None else np.arange(n) == (-1 if shared.owner is None else shared.owner)
     for _ in range(BODY_PASSES):  # (out of one capsule can be into the next: a few passes)
-        push_out_of_legs(st, rig, s, shared is not None)
+        push_out_of_legs(st, rig, s, shared is not None, controlled)
         push_out_of_torso(st, rig, s, shared is not None)
         st.ball_pos[:, 2] = np.maximum(st.ball_pos[:, 2], s.floor + s.ball_radius)
     st.ball_hist[:, :PAST] = st.ball_hist[:, 1:]
@@ -485,24 +487,28 @@ def leg_capsules(st, rig, s):
     return a, b, radii
 
 
-def push_out_of_legs(st, rig, s, shared: bool) -> None:
-    """Every ball out of its character's leg capsules (a shared ball: out of everyone's), its
-    velocity into a leg reflected with `leg_restitution`."""
+def push_out_of_legs(st, rig, s, shared: bool, controlled=None) -> None:
+    """Every ball out of its character's leg capsules (a shared ball: out of everyone's). A loose ball
+    has its velocity into a leg reflected with `leg_restitution`; the ball a character controls
+    (`controlled` (N,) bool: its own ball, or the shared ball it owns) only slides past its own legs,
+    its flight kept: the network's legs do not know where the ball is, and a dribble a leg swings a
+    few cm into would be knocked away for good (every lost ball of the evaluation runs was, 1.3-5.8
+    m/s from one leg hit; docs/runtime.md "The ball")."""
     legs = leg_capsules(st, rig, s)
     if legs is None:
         return
     a, b, radii = legs
-    rows = [np.arange(len(a))] if not shared else [np.array([k]) for k in range(len(a))]
+    n = len(a)
+    keeps = np.zeros(n, dtype=bool) if controlled is None else np.asarray(controlled, dtype=bool)
+    rows = [np.arange(n)] if not shared else [np.array([k]) for k in range(n)]
     ball, vel = (st.ball_pos, st.ball_vel) if not shared else (st.ball_pos[:1].copy(), st.ball_vel[:1].copy())
     for k in rows:
         fwd = yaw_vec(st.root_yaw[k])
+        at = slice(None) if shared else k  # (the shared ball's one row, or each character's own)
         for c in range(len(radii)):
-            if shared:
-                ball[:], vel[:] = out_of_capsule(ball, vel, a[k, c], b[k, c], radii[c] + s.ball_radius,
-                                                 s.leg_restitution, fwd)
-            else:
-                ball[k], vel[k] = out_of_capsule(ball[k], vel[k], a[k, c], b[k, c], radii[c] + s.ball_radius,
-                                                 s.leg_restitution, fwd)
+            ball[at], moved = out_of_capsule(ball[at], vel[at], a[k, c], b[k, c], radii[c] + s.ball_radius,
+                                             s.leg_restitution, fwd)
+            vel[at] = np.where(keeps[k][:, None], vel[at], moved)
     if shared:
         st.ball_pos[:], st.ball_vel[:] = ball, vel
 
