@@ -484,6 +484,23 @@ def test_a_ball_gathered_overhead_before_the_press_is_shot_not_dribbled_down():
 
 
 @pytest.mark.skipif(not DEFAULT.exists(), reason="needs presets/models/default.npz")
+def test_a_ball_held_above_the_neck_at_the_press_is_shot_at_the_top_of_its_little_lift():
+    """Showcase, subtle seed 3: the gather has the ball at 1.32-1.38 m, at and above the neck, when
+    shoot is pressed; it rises 6 cm more (less than shot_lift_m), the grip weakens, the ball slips
+    down and is pushed at 13.17 s, and the window's end a frame later threw it up from 22 cm below
+    the palms (the grid's subtle seed 7: a mid-air reversal). A ball held above the neck has been
+    lifted: it leaves at the top, from the hands, and a pushed ball is never shot."""
+    bundle = load_bundle(DEFAULT)
+    c, values, results, gaps = _preset_take(bundle, "showcase", get_style("subtle").with_seed(3))
+    ball, free = np.array([r.ball for r in results]), np.array([r.ball_free for r in results])
+    press = int(np.argmax(values[:, CHANNEL_NAMES.index("shoot")] > 0.5))
+    assert free[press:press + 30].any()  # within 1 s (before: at the 1.2 s window's end)
+    release = press + int(np.argmax(free[press:]))
+    assert ball[release - 1, 2] > 1.3 and gaps[release - 1] < 0.05  # from the hands, up there
+    assert ball[release + 10, 2] > ball[release, 2] + 0.8  # towards the rim
+
+
+@pytest.mark.skipif(not DEFAULT.exists(), reason="needs presets/models/default.npz")
 def test_a_shot_press_while_the_ball_bounces_loose_throws_nothing():
     """Showcase, lively seed 10: shoot is pressed while the ball bounces 85 cm from both palms (still
     the character's, inside its control radius). The armed shot's lift was read off the bounce and

@@ -15,7 +15,8 @@ ballistic flight
 lets go it drops with its last velocity; a free ball bounces and rolls, and is caught by a character
 predicting hand contact near it. Never below the floor (z >= radius), never inside a torso (a
 capsule from the hips to the neck) and never inside a leg (capsules along the thighs and shins,
-`push_out_of_legs`): pushed out, its velocity into the body reflected. With a shared ball the others
+`push_out_of_legs`): pushed out, a loose ball's velocity into the body reflected (a controlled ball
+slides past its character's own legs, its flight kept). With a shared ball the others
 defend: a stealing palm within the catch radius takes it, and it goes from that palm to the
 stealer's network ball over `handover_s`.
 """
@@ -156,9 +157,13 @@ def _carry(st, s, frame: _Frame, row: int, holder: int, shared: SharedBall | Non
     pos, vel = st.ball_pos[row], st.ball_vel[row]
     net = frame.net[holder]
     # (a shot leaves from the hands: an armed press while the ball is out of their reach, bouncing
-    # loose, throws nothing; thrown from there it would leap up off the floor in mid-air)
-    in_hands = not s.free_ball_physics or bool(palm_nearness(s, frame.palms[holder], pos, s.hand_reach_m).any())
-    if in_hands and _shot_leaves(st, s, holder, pos[2] - s.floor, vel[2], net):
+    # loose, or pushed down and not yet back up, throws nothing; thrown from there it would leap up
+    # in mid-air)
+    in_hands = not s.free_ball_physics or (not st.pushed[holder] and bool(
+        palm_nearness(s, frame.palms[holder], pos, s.hand_reach_m).any()))
+    # (the neck's height: a ball held above it has been lifted, however little since the press)
+    neck = np.inf if frame.neck_z is None else float(frame.neck_z[holder]) - s.floor
+    if in_hands and _shot_leaves(st, s, holder, pos[2] - s.floor, vel[2], net, neck):
         _shoot(st, s, frame, holder, pos, vel)
         return False
     if shared is not None and shared.handover_left > 0:  # just stolen: from the stealer's palm to its network's ball
@@ -216,7 +221,7 @@ def _carry(st, s, frame: _Frame, row: int, holder: int, shared: SharedBall | Non
         # its lift measured afresh once the ball is back in the hands: a gather that slips out of
         # weak hands is dribbled back up and shot (a shot leaves only from the hands, `in_hands`,
         # so one thrown at the window's end never goes up from a bouncing ball).
-        below = _below_lift_top(st, s, holder, pos[2] - s.floor)
+        below = _below_lift_top(st, s, holder, pos[2] - s.floor, neck)
         overhead = frame.neck_z is not None and pos[2] > frame.neck_z[holder]
         if st.shot_clock[holder] >= 0.0 and ((below is not None and below <= SHOT_LET_GO_M) or overhead):
             _shoot(st, s, frame, holder, pos, vel)
@@ -262,7 +267,7 @@ def _shoot(st, s, frame: _Frame, holder: int, pos, vel) -> None:
     st.shoot_time[holder], st.shot_clock[holder] = SHOT_TAKEN_S, NOT_ARMED
 
 
-def _shot_leaves(st, s, holder: int, height: float, rising: float, net: bool) -> bool:
+def _shot_leaves(st, s, holder: int, height: float, rising: float, net: bool, neck: float = np.inf) -> bool:
     """Whether an armed shot (a shoot press within `shot_window_s`) leaves the hands this frame: at
     the top of the lift (the held ball has risen `shot_lift_m` above its lowest since the press and
     come back down from its highest by SHOT_TOP_DROP_M), when the network lets the ball go, rising
@@ -276,16 +281,18 @@ def _shot_leaves(st, s, holder: int, height: float, rising: float, net: bool) ->
     st.shot_high[holder] = max(st.shot_high[holder], height) if height > st.shot_low[holder] else height
     # (past the top: come down a little from the highest point after the lift, so that a slow lift
     # pausing for a frame is no top)
-    below = _below_lift_top(st, s, holder, height)
+    below = _below_lift_top(st, s, holder, height, neck)
     top = below is not None and below >= SHOT_TOP_DROP_M
     return bool(top or not net or clock >= s.shot_window_s or (height >= s.shot_release_height and rising > 0.0))
 
 
-def _below_lift_top(st, s, holder: int, height: float) -> float | None:
+def _below_lift_top(st, s, holder: int, height: float, neck: float = np.inf) -> float | None:
     """How far (m) the held ball is below the highest point of an armed shot's lift, once it has
-    risen `shot_lift_m` from its lowest since the press (as `_shot_leaves` tracks them); else None."""
+    risen `shot_lift_m` from its lowest since the press or its highest is above the `neck` (heights
+    above the floor; as `_shot_leaves` tracks them); else None. A gather that brought the ball up
+    to the head before the press leaves less than `shot_lift_m` to rise: held there, it was lifted."""
     high, low = st.shot_high[holder], st.shot_low[holder]
-    return float(high - height) if high - low >= s.shot_lift_m else None
+    return float(high - height) if high - low >= s.shot_lift_m or high > neck else None
 
 
 def _touching(s, palms: np.ndarray, grips: np.ndarray, ball: np.ndarray) -> float:
