@@ -116,11 +116,11 @@ def test_only_a_gripping_palm_at_the_ball_touches_it():
 
 def _carry_frame(palms, net_pos):
     """What `_carry` reads of one frame, for one character: its palms, its network's ball (known, at
-    rest), facing +x, no legs."""
+    rest), facing +x, no legs, no neck."""
     from types import SimpleNamespace
     return SimpleNamespace(net=np.array([True]), net_pos=np.asarray(net_pos, dtype=float)[None].copy(),
                            net_vel=np.zeros((1, 3)), palms=np.asarray(palms)[None], facing=np.array([[1.0, 0.0]]),
-                           legs=None)
+                           legs=None, neck_z=None)
 
 
 @pytest.mark.parametrize("gap", [0.3, 0.0])
