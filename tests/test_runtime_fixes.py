@@ -476,12 +476,15 @@ def test_a_lock_the_body_leaves_steps_and_a_released_foot_swings_above_the_floor
     releasing = ~r["locked"] & (r["w"] > 0) & (r["w"] < 1)
     u = 1.0 - r["w"]
     far = np.linalg.norm(r["lock"][..., :2] - r["toes"][..., :2], axis=-1)
-    peak = np.minimum(s.release_lift_per_m * far, s.release_lift_max_m)
+    peak = np.clip(s.release_lift_per_m * far, s.release_lift_min_m, s.release_lift_max_m)
     arc = 4 * peak * u * (1 - u)
     assert releasing.sum() > 20
     below = s.floor + arc[releasing] - r["lowest"][releasing]
     print(f"release frames: {releasing.sum()}, the foot at most {1000 * below.max():.2f} mm under its arc")
     assert below.max() < 1e-4
+    # a short step lifts the foot as mocap's do: mid-way, the sole at least release_lift_min_m up
+    mid = releasing & (np.abs(u - 0.5) < 0.1) & (far < 0.2)
+    assert mid.any() and (r["lowest"][mid] - s.floor).min() >= 0.96 * s.release_lift_min_m
     heights = r["feet"][..., 2] - s.floor
     own = metrics.skating(r["feet"], heights, FPS)
     network = metrics.skating(r["raw"], r["raw"][..., 2] - s.floor, FPS)

@@ -129,6 +129,13 @@ def foot_soles(rig) -> FootSoles:
     return soles
 
 
+def release_peak(s, far):
+    """How high (m) a released foot's lowest sole point is lifted mid-way back to the network's toe
+    `far` m away: `release_lift_per_m` of the distance, within `release_lift_min_m` ..
+    `release_lift_max_m`."""
+    return clip(s.release_lift_per_m * np.asarray(far), s.release_lift_min_m, s.release_lift_max_m)
+
+
 def lock_feet(st, rig, s, g_rot, g_pos, toes) -> bool:
     """Foot locking: update the lock state and bend the legs in g_rot (in place) so that the
     foot ends (toe tips, where the contact detector measures a foot contact) stay where they
@@ -208,7 +215,7 @@ def lock_feet(st, rig, s, g_rot, g_pos, toes) -> bool:
     releasing = ~grow & (w > 0) & (w < 1)
     if releasing.any():
         u = 1.0 - w
-        peak = np.minimum(s.release_lift_per_m * far, s.release_lift_max_m)
+        peak = release_peak(s, far)
         arc = np.where(releasing, 4.0 * peak * u * (1.0 - u), 0.0)
         target[..., 2] = np.maximum(target[..., 2], toe[..., 2] - drop + arc)
     # Pivoting on the other foot in a spin: this one swings round, lifted off the floor.

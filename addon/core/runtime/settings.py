@@ -50,8 +50,12 @@ class ControllerSettings:
     step_s: float = 0.2  # a step's swing after the toe takes this long
     # Letting go, a foot the network does not lift is lifted on an arc as it travels back to the
     # network's toe (its lowest sole point mid-way at least release_lift_per_m times the distance up,
-    # at most release_lift_max_m), so a released foot swings through the air, not along the floor.
+    # at least release_lift_min_m, at most release_lift_max_m), so a released foot swings through the
+    # air, not along the floor. (Every swing of the CMU clips lifts the toe 4.1-5.5 cm or more above
+    # its own floor, 5th percentile per step length, even a 5-15 cm step; the ballplay capture's
+    # 15-70 cm steps 2.0-4.4 cm, median: 3 cm is below both.)
     release_lift_per_m: float = 0.15
+    release_lift_min_m: float = 0.03
     release_lift_max_m: float = 0.12
     # A foot the network sweeps over the floor unlocked (its end moving faster than swing_speed_m_s[0]
     # horizontally, fully from [1]) is lifted so that its lowest sole point clears the floor by
