@@ -583,3 +583,24 @@ def test_start_row_is_a_standing_one_hand_dribble_else_a_standing_row(tmp_path):
     contacts[90, -1, 2] = 1  # both hands: a hold, not a one-hand dribble
     X[:, layout.input("contacts")] = contacts.reshape(n, -1)
     assert start_row(save_dataset(tmp_path / "c.npz", X, G, Y, seq, val, layout, meta)) in (40, 90)
+
+
+@pytest.mark.skipif(sys.platform == "win32", reason="SIGINT to itself is POSIX (Windows cancels by terminate)")
+def test_a_cancel_during_the_checkpoint_waits_for_its_history(tmp_path):
+    """The Blender panel cancels a run with SIGINT. Arriving between checkpoint.pt and history.json,
+    it left the history an epoch behind: the panel said "after epoch 5" and `--resume` went on from 6
+    (a flaky CI run of tests/test_blender_training.py). The pair is written whole, then interrupted."""
+    from training.train import interrupts_deferred
+
+    written = []
+    before = signal.getsignal(signal.SIGINT)
+    with pytest.raises(KeyboardInterrupt):
+        with interrupts_deferred():
+            written.append("checkpoint")
+            os.kill(os.getpid(), signal.SIGINT)  # the cancel, between the two writes
+            written.append("history")
+    assert written == ["checkpoint", "history"]
+    assert signal.getsignal(signal.SIGINT) is before
+    with interrupts_deferred():  # nothing sent: nothing raised
+        written.append("again")
+    assert written[-1] == "again"

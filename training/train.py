@@ -17,11 +17,14 @@ progress bars.
 """
 from __future__ import annotations
 
+import contextlib
 import json
 import math
 import os
 import shutil
+import signal
 import sys
+import threading
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -179,6 +182,25 @@ def previous_checkpoint(path) -> Path:
     """The checkpoint before `path`'s newest, kept as a fallback: `checkpoint.previous.pt`."""
     path = Path(path)
     return path.with_name(f"{path.stem}.previous{path.suffix}")
+
+
+@contextlib.contextmanager
+def interrupts_deferred():
+    """Ctrl-C (SIGINT, how the Blender panel cancels a run) held until the block is over, then
+    raised: the checkpoint and its history.json are written as one, so the epoch the panel reports
+    for a cancelled run is the epoch `--resume` continues from. Only in the main thread (where
+    Python takes signals); elsewhere the block runs as it is."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    caught = []
+    previous = signal.signal(signal.SIGINT, lambda signum, frame: caught.append(signum))
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, previous)
+    if caught:
+        raise KeyboardInterrupt
 
 
 def save_checkpoint(path, state: dict) -> None:
@@ -586,9 +608,10 @@ def _checkpoint(ctx, config, path: Path, modules: dict, state: dict, data: Datas
         payload.update(state, format=CHECKPOINT_FORMAT, version=CHECKPOINT_VERSION, config=config.to_json(),
                        dataset_hash=data.hash, rng=_rng_state(), world=ctx.world)
         try:
-            save_checkpoint(path, payload)
-            write_atomic(path.parent / "history.json",
-                         lambda f: f.write(json.dumps(state["history"], indent=1).encode()))
+            with interrupts_deferred():  # (a cancel between the two left history.json an epoch behind)
+                save_checkpoint(path, payload)
+                write_atomic(path.parent / "history.json",
+                             lambda f: f.write(json.dumps(state["history"], indent=1).encode()))
         except CourtsideError as exc:
             error = exc
     if ctx.distributed:  # every process stops when rank 0 could not save
