@@ -156,14 +156,11 @@ def _carry(st, s, frame: _Frame, row: int, holder: int, shared: SharedBall | Non
     """A held ball for one frame; False when it leaves the hands (a shot, or the network let go)."""
     pos, vel = st.ball_pos[row], st.ball_vel[row]
     net = frame.net[holder]
-    # (a shot leaves from the hands: an armed press while the ball is out of their reach, bouncing
-    # loose, or pushed down and not yet back up, throws nothing; thrown from there it would leap up
-    # in mid-air)
-    in_hands = not s.free_ball_physics or (not st.pushed[holder] and bool(
-        palm_nearness(s, frame.palms[holder], pos, s.hand_reach_m).any()))
-    # (the neck's height: a ball held above it has been lifted, however little since the press)
+    # (the neck's height above the floor: a ball held above it has been lifted, however little since
+    # the press)
     neck = np.inf if frame.neck_z is None else float(frame.neck_z[holder]) - s.floor
-    if in_hands and _shot_leaves(st, s, holder, pos[2] - s.floor, vel[2], net, neck):
+    armed = st.shot_clock[holder] >= 0.0
+    if armed and _in_hands(st, s, frame, holder, pos) and _shot_leaves(st, s, holder, pos[2] - s.floor, vel[2], net, neck):
         _shoot(st, s, frame, holder, pos, vel)
         return False
     if shared is not None and shared.handover_left > 0:  # just stolen: from the stealer's palm to its network's ball
@@ -219,11 +216,10 @@ def _carry(st, s, frame: _Frame, row: int, holder: int, shared: SharedBall | Non
         # the ball overhead before the press leaves less than shot_lift_m to rise; nobody dribbles
         # from there), it is the shot; else a dribble push. An armed shot stays armed through it,
         # its lift measured afresh once the ball is back in the hands: a gather that slips out of
-        # weak hands is dribbled back up and shot (a shot leaves only from the hands, `in_hands`,
+        # weak hands is dribbled back up and shot (a shot leaves only from the hands, `_in_hands`,
         # so one thrown at the window's end never goes up from a bouncing ball).
         below = _below_lift_top(st, s, holder, pos[2] - s.floor, neck)
-        overhead = frame.neck_z is not None and pos[2] > frame.neck_z[holder]
-        if st.shot_clock[holder] >= 0.0 and ((below is not None and below <= SHOT_LET_GO_M) or overhead):
+        if armed and ((below is not None and below <= SHOT_LET_GO_M) or pos[2] - s.floor > neck):
             _shoot(st, s, frame, holder, pos, vel)
             return False
         st.shot_low[holder], st.shot_high[holder] = NEVER_S, -NEVER_S
@@ -259,6 +255,15 @@ def _carry(st, s, frame: _Frame, row: int, holder: int, shared: SharedBall | Non
     pos[:] = pos + (goal - pos) * w
     vel[:] = (pos - start) / FRAME_S if s.free_ball_physics else frame.net_vel[holder]
     return True
+
+
+def _in_hands(st, s, frame: _Frame, holder: int, pos) -> bool:
+    """Whether a shot can leave from the hands: a palm within `hand_reach_m` of the ball and the ball
+    not pushed down and on its way to the floor. An armed press while the ball bounces loose out of
+    their reach, or before a push has come back up, throws nothing: thrown from there it would leap
+    up in mid-air."""
+    return not s.free_ball_physics or (not st.pushed[holder] and bool(
+        palm_nearness(s, frame.palms[holder], pos, s.hand_reach_m).any()))
 
 
 def _shoot(st, s, frame: _Frame, holder: int, pos, vel) -> None:
