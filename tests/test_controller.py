@@ -31,6 +31,7 @@ from addon.core.runtime.pose import rotations_from_axes
 from addon.core.runtime.settings import ControllerSettings
 from addon.core.errors import CourtsideError
 from addon.core.runtime.foot_ik import apply_two_bone, two_bone_ik
+from addon.core.features import FRAME_S
 from addon.core.library import load_clip
 from addon.core.motion_features import FORWARD_AXIS, UP_AXIS
 from addon.core.styles import Style, StyleNoise, get_style, load_styles, read_style
@@ -381,11 +382,15 @@ def test_the_loosest_style_keeps_the_walk_within_the_control_check():
     a style. `loose` (0.75 latent std, blending seeds) on the forward dribble walked 20 % too fast and
     kept walking after the stop (1.5x-1.8x) before its noise followed the control error."""
     bundle = load_bundle(DEFAULT)
-    plain = _velocity_rmse(bundle, "dribble_forward", None)
     loose = get_style("loose")
-    gated = _velocity_rmse(bundle, "dribble_forward", loose)
+    assert _velocity_rmse(bundle, "dribble_forward", loose) <= 1.5 * _velocity_rmse(bundle, "dribble_forward", None)
+    # The gate itself, on the network's own root motion (`root_follow` 0: the root following the
+    # command takes up part of what the gate does).
+    own = ControllerSettings(root_follow=0.0)
+    plain = _velocity_rmse(bundle, "dribble_forward", None, own)
+    gated = _velocity_rmse(bundle, "dribble_forward", loose, own)
     ungated = _velocity_rmse(bundle, "dribble_forward", loose,
-                             ControllerSettings(style_velocity_error=(math.inf, math.inf)))
+                             ControllerSettings(root_follow=0.0, style_velocity_error=(math.inf, math.inf)))
     assert gated <= 1.5 * plain
     assert ungated > 1.3 * plain and gated < ungated - 0.05
 
@@ -682,6 +687,49 @@ def test_responsiveness_of_the_default_network(default):
         assert result[name]["drift_deg"] < 20, name
 
 
+def test_the_root_closes_root_follow_of_its_gap_to_the_command(default):
+    """One frame from the same state: the root's step is the network's (faded with its Stand) plus
+    root_follow x that fade x (commanded - the network's velocity) x 1/30 s; the trajectory's current
+    velocity moves by the same; 0 leaves the network's root motion."""
+    import copy
+
+    from addon.core.runtime.encode import CONTROL, NOW
+    from addon.core.runtime.trajectory import STAND
+
+    bundle, skeleton = default
+    c = Controller(bundle, skeleton, positions=[[0.0, 0.0, 0.0]], settings=ControllerSettings(root_follow=0.0))
+    for _ in range(20):  # from standing into the start, where the network is slower than the stick
+        c.step(FRAME_S, {"move_x": 0.8})
+    free, follows = copy.deepcopy(c), copy.deepcopy(c)
+    follows.settings = ControllerSettings(root_follow=0.6)
+    before = c.state.root_pos[0, :2].copy()
+    free.step(FRAME_S, {"move_x": 0.8})
+    follows.step(FRAME_S, {"move_x": 0.8})
+    network = (free.state.root_pos[0, :2] - before) / FRAME_S
+    stand = float(np.clip(free.state.actions[0, STAND], 0.0, 1.0))
+    fade = 1.0 - np.clip((stand - 0.5) / 0.5, 0.0, 1.0)
+    target = free.state.target_velocity[0]
+    assert np.linalg.norm(target - network) > 0.1 and fade > 0.5  # a gap to close, and moving
+    want = network + 0.6 * fade * (target - network)
+    np.testing.assert_allclose((follows.state.root_pos[0, :2] - before) / FRAME_S, want, atol=1e-9)
+    np.testing.assert_allclose(follows.state.traj[0, NOW, CONTROL.velocity] - free.state.traj[0, NOW, CONTROL.velocity],
+                               want - network, atol=1e-9)
+
+
+def test_root_follow_makes_the_move_steps_of_the_response_check(default):
+    """The evaluation's move step check (90 % within 0.6 s) on the response moves: with the shipped
+    root_follow the starts forward, back and sideways and the stop make it; the network's own root
+    motion (0) starts forward in 0.8 s, its first stride at 75-80 % of the speed."""
+    bundle, skeleton = default
+    shipped = responsiveness(bundle, skeleton, moves=("forward", "backward", "sidestep", "stop"))
+    for name in ("forward", "backward", "sidestep"):
+        assert shipped[name]["t90_target"] is not None and shipped[name]["t90_target"] < 0.6, (name, shipped[name])
+        assert abs(shipped[name]["final"] - shipped[name]["target"]) < 0.2 * shipped[name]["target"], name
+    assert shipped["stop"]["t90"] < 0.6
+    own = responsiveness(bundle, skeleton, settings=ControllerSettings(root_follow=0.0), moves=("forward",))
+    assert own["forward"]["t90_target"] > 0.6
+
+
 # -- control presets ----------------------------------------------------------------------------------------------
 
 def test_control_curves_interpolate_hold_and_step(tmp_path):
@@ -794,6 +842,10 @@ def test_synthesize_errors(tiny, tmp_path, capsys):
     assert synthesize_cli("--controls", "shot", "--model", tmp_path / "missing.npz", "--out", tmp_path / "x.bvh") == 1
     assert "no such model bundle" in capsys.readouterr().err
     assert synthesize_cli("--controls", "shot", "--style", "lively", "--seed", "3", "--out", tmp_path / "x.bvh") == 2
+    for bad in ("1.5", "-0.1", "nan"):
+        assert synthesize_cli("--controls", "shot", "--model", bundle.path, "--root-follow", bad,
+                              "--out", tmp_path / "x.bvh") == 2
+        assert "--root-follow must be in [0, 1]" in capsys.readouterr().err
     assert not (tmp_path / "x.bvh").exists()
 
 

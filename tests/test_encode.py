@@ -123,7 +123,7 @@ def test_replaying_dataset_outputs_rebuilds_the_dataset_inputs(default, cmu):
     # No posture blend, no foot locking, no root fade, no ball-floor snapping, no free-ball physics:
     # the raw outputs.
     settings = ControllerSettings(posture_blend=1.0, foot_ik=False, warmup_s=0.0, stand_fade_from=1.0,
-                                  ball_contact_threshold=1e9, free_ball_physics=False)
+                                  ball_contact_threshold=1e9, free_ball_physics=False, root_follow=0.0)
     controller = Controller(default, clip.skeleton, settings=settings, inputs=(X[0], G[0]), positions=[[0, 0, 0]])
     worst = {}
     for t in range(len(X) - 32):

@@ -19,7 +19,7 @@ MODEL = REPO / "presets" / "models" / "default.npz"
 # Rows without a value in this short run: a 2 s dribble has no move step (t90) and no start from
 # standing (start_rise), no shot (the shot rows), and one seed of one style has nothing to compare
 # (diversity).
-UNMEASURED = {"t90_s", "diversity_cm", "start_rise_s", "shot_ok_pct", "shot_ok_kept_pct"}
+UNMEASURED = {"t90_s", "diversity_cm", "pose_diversity_cm", "start_rise_s", "shot_ok_pct", "shot_ok_kept_pct"}
 
 
 def courtside(*args):

@@ -227,6 +227,40 @@ def test_smooth_velocity_and_rmse():
     assert metrics.wrap_angle(3 * math.pi / 2) == pytest.approx(-math.pi / 2)
 
 
+def test_pose_diversity_is_the_spread_about_the_root_not_where_the_seeds_went():
+    """Two seeds with the same body, one walked elsewhere and turned: world diversity is their
+    distance apart, pose diversity 0; the same place with one arm 0.3 m off: 0.3 / 3 joints."""
+    from types import SimpleNamespace
+
+    from addon.core.evaluation.harness import Run, group_measures
+    from addon.core.motion_features import RootFrames
+
+    frames = 12
+    body = np.array([[0.0, 0.0, 1.0], [0.2, 0.1, 1.4], [0.0, -0.2, 0.5]])  # (3 joints, in the root frame)
+    walk = np.stack([np.linspace(0, 1, frames), np.zeros(frames), np.zeros(frames)], axis=-1)
+
+    def motion(yaw, offset, pose):
+        c, s = math.cos(yaw), math.sin(yaw)
+        turn = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+        root = walk @ turn.T + offset
+        positions = root[:, None] + (pose @ turn.T)[None]
+        facing = np.tile([c, s], (frames, 1))
+        return SimpleNamespace(positions=positions, frames=frames, root=RootFrames(position=root, facing=facing))
+
+    def measures(a, b):
+        runs = [Run("p", "s", k, {}, m, None, None, None) for k, m in enumerate((a, b))]
+        return group_measures(runs)[("p", "s")]
+
+    row = measures(motion(0.0, 0.0, body), motion(1.0, np.array([3.0, 4.0, 0.0]), body))
+    assert row["diversity_cm"] > 100
+    assert row["pose_diversity_cm"] == pytest.approx(0.0, abs=1e-9)
+    arm = body.copy()
+    arm[1, 2] += 0.3
+    row = measures(motion(0.0, 0.0, body), motion(0.0, 0.0, arm))
+    assert row["pose_diversity_cm"] == pytest.approx(100 * 0.3 / 3)
+    assert row["diversity_cm"] == pytest.approx(100 * 0.3 / 3)
+
+
 def test_seed_diversity_and_nearest_distances():
     a = np.zeros((10, 3, 3))
     b = a + np.array([0.3, 0.4, 0.0])  # every joint 0.5 m away

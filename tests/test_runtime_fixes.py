@@ -191,6 +191,28 @@ def test_a_ball_placed_inside_a_leg_capsule_is_pushed_out_and_its_velocity_refle
     np.testing.assert_allclose(v, vel)
 
 
+def test_a_controlled_ball_leaves_a_leg_sideways_keeping_its_height():
+    """`level`: out of a sloped thigh sideways onto its surface (its height kept), where the nearest
+    way out pressed it down; a way out that is mostly vertical (a ball on top of the capsule's end)
+    stays the nearest way."""
+    a, b = np.array([[0.0, 0.0, 0.9]]), np.array([[0.0, 0.3, 0.5]])  # a thigh sloping 37 degrees sideways
+    need = 0.2
+    ball = np.array([[0.0, 0.07, 0.64]])  # 10 cm below-inside its axis: square to it is (0, -0.8, -0.6)
+    nearest, _ = out_of_capsule(ball, np.zeros((1, 3)), a, b, need, 0.0, np.array([[1.0, 0.0]]))
+    np.testing.assert_allclose(nearest, [[0.0, -0.01, 0.58]], atol=1e-12)  # 6 cm down
+    out, v = out_of_capsule(ball, np.zeros((1, 3)), a, b, need, 0.0, np.array([[1.0, 0.0]]), level=np.array([True]))
+    # Level: 0.1 m / 0.8 (the normal's level part) to the side, which is onto the surface exactly.
+    np.testing.assert_allclose(out, [[0.0, 0.07 - 0.125, 0.64]], atol=1e-12)
+    ab = b[0] - a[0]
+    t = (out[0] - a[0]) @ ab / (ab @ ab)
+    assert np.linalg.norm(out[0] - (a[0] + t * ab)) == pytest.approx(need, abs=1e-12)
+    np.testing.assert_allclose(v, 0.0)
+    # Straight above the capsule's top end: the way out is up, as before.
+    top = np.array([[0.0, 0.0, 1.0]])
+    up, _ = out_of_capsule(top, np.zeros((1, 3)), a, b, need, 0.0, np.array([[1.0, 0.0]]), level=np.array([True]))
+    np.testing.assert_allclose(up, [[0.0, 0.0, 0.9 + need]])
+
+
 def test_the_controller_pushes_the_ball_out_of_the_posed_legs(default):
     bundle, skeleton = default
     c = Controller(bundle, skeleton, positions=[[0.0, 0.0, 0.0]])
@@ -372,6 +394,46 @@ def test_foot_soles_from_the_rest_pose(default):
         sole = points[side, :, 2].min()
         np.testing.assert_allclose(points[side, :2, 2], sole)  # heel and ball on the sole, flat
         np.testing.assert_allclose(points[side, 0, :2], rest[ankle, :2])  # the heel under the ankle
+
+
+def test_a_foot_the_leg_cannot_reach_rolls_onto_its_ball(default):
+    """`roll_heel`: hips 3 cm beyond the leg's reach behind a standing foot: the ankle turns about
+    the ball (the toe joint) until it is exactly `limit` from the hip, the ball and toe tip stay
+    where they are, the heel rises; beyond `max_heel_roll_deg` it turns that far and no farther."""
+    from addon.core import quat
+    from addon.core.runtime.foot_ik import roll_heel
+    from addon.core.runtime.pose import foot_ends, positions
+
+    bundle, skeleton = default
+    c = Controller(bundle, skeleton, positions=[[0.0, 0.0, 0.0]])
+    c.step(FRAME_S)
+    rig, s = c.rig, c.settings
+    g_rot, g_pos = c.state.g_rot.copy(), c.state.g_pos.copy()
+    upper, _, end = rig.leg_chains.T
+    tips = foot_ends(rig, g_rot, g_pos)[:, rig.leg_sides]
+    ankle, ball = g_pos[:, end], g_pos[:, rig.leg_balls]
+    assert (rig.leg_balls >= 0).all()
+    reach = np.linalg.norm(ankle - g_pos[:, upper], axis=-1)
+    limit = reach - 0.03  # the hips as they are, the leg 3 cm short
+    rolled = g_rot.copy()
+    goal = roll_heel(rig, s, rolled, g_pos, tips, ankle.copy(), g_pos[:, upper], limit, np.ones_like(limit, bool))
+    np.testing.assert_allclose(np.linalg.norm(goal - g_pos[:, upper], axis=-1), limit, atol=1e-9)
+    np.testing.assert_allclose(np.linalg.norm(goal - ball, axis=-1), np.linalg.norm(ankle - ball, axis=-1), atol=1e-12)
+    assert (goal[..., 2] > ankle[..., 2]).all()  # the heel side up
+    # Posed from the rolled ankle rotations with the ankle on its goal, the ball and the toe tip stay.
+    turned = positions(rig, rolled, g_pos[:, rig.root_joint])
+    shift = goal - turned[:, end]
+    ball_after = turned[:, rig.leg_balls] + shift
+    np.testing.assert_allclose(ball_after, ball, atol=1e-9)
+    tips_after = foot_ends(rig, rolled, turned)[:, rig.leg_sides] + shift
+    np.testing.assert_allclose(tips_after, tips, atol=1e-9)
+    # Far out of reach: the most it turns.
+    far = np.full_like(limit, 0.3)
+    capped = g_rot.copy()
+    roll_heel(rig, s, capped, g_pos, tips, ankle.copy(), g_pos[:, upper], far, np.ones_like(limit, bool))
+    turn = quat.multiply(capped[:, end], quat.conjugate(g_rot[:, end]))
+    angle = np.degrees(2 * np.arccos(np.clip(np.abs(turn[..., 0]), 0, 1)))
+    np.testing.assert_allclose(angle, s.max_heel_roll_deg, atol=1e-6)
 
 
 @pytest.mark.parametrize("hip_drop", [0.0, 0.06])

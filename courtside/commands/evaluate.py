@@ -51,6 +51,7 @@ ROWS = (
     ("t90_s", "time to 90 % of a move step (mean)", "s", ".2f"),
     ("start_rise_s", "start from standing: 10 to 90 % of the speed it reaches", "s", ".2f"),
     ("diversity_cm", "diversity across seeds (styled runs)", "cm", ".1f"),
+    ("pose_diversity_cm", "... of the pose about the root", "cm", ".1f"),
     ("pose_nearest_cm", "nearest training pose (joint RMS)", "cm", ".2f"),
     ("plausibility", "pose plausibility: nearest / held-out mocap's", "x", ".2f"),
     ("tpose_pct", "T-pose-like frames", "% frames", ".2f"),

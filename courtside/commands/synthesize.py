@@ -48,6 +48,9 @@ def add_arguments(parser):
     parser.add_argument("--out", required=True, metavar="FILE.bvh", help="the BVH file to write")
     parser.add_argument("--user-presets", metavar="DIR", help="folder with user presets (controls/, styles/)")
     parser.add_argument("--no-ik", action="store_true", help="no foot locking")
+    parser.add_argument("--root-follow", type=float, metavar="K",
+                        help="share (0..1) of the gap to the commanded velocity the root closes each frame "
+                             f"(default {ControllerSettings.root_follow}; 0: the network's own root motion)")
     parser.add_argument("--quiet", action="store_true", help="print nothing but errors")
 
 
@@ -142,6 +145,9 @@ def run(args) -> int:
         if not 0 < seconds <= 3600:
             print("courtside synthesize: --seconds must be in (0, 3600]", file=sys.stderr)
             return 2
+        if args.root_follow is not None and not 0.0 <= args.root_follow <= 1.0:  # (NaN fails too)
+            print("courtside synthesize: --root-follow must be in [0, 1]", file=sys.stderr)
+            return 2
         model = Path(args.model)
         if not model.is_file() and model == DEFAULT_MODEL:
             raise CourtsideError("the default network is not there; train one (courtside train) and pass --model",
@@ -149,6 +155,8 @@ def run(args) -> int:
         bundle = load_bundle(model)
         skeleton = skeleton_for_bundle(bundle, args.skeleton)
         settings = ControllerSettings(foot_ik=not args.no_ik)
+        if args.root_follow is not None:
+            settings.root_follow = args.root_follow
         result = synthesize(bundle, curves, seconds, style, skeleton, settings)
         take = result.take
         size = write_motion_bvh(args.out, skeleton, take.rotations, take.translations[:, 0], take.ball)

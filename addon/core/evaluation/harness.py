@@ -244,6 +244,9 @@ def group_measures(runs: list[Run]) -> dict:
     for key, members in groups.items():
         row = _mean([r.measures for r in members])
         row["diversity_cm"] = 100 * metrics.seed_diversity([r.motion.positions for r in members])
+        # ... and of the body about its root: the style's own variety, not where the seeds went
+        row["pose_diversity_cm"] = 100 * metrics.seed_diversity(
+            [r.motion.root.to_local(np.arange(r.motion.frames), r.motion.positions) for r in members])
         row["seeds"] = len(members)
         out[key] = row
     for (preset, style), row in out.items():
@@ -282,6 +285,7 @@ def summary(runs: list[Run], groups: dict) -> dict:
                 "skating_ratio_max": worst("skating_ratio"), "t90_max_s": worst("t90_max_s"),
                 "shot_ok_min": worst("shot_ok", min),
                 "diversity_cm": float(np.mean([g["diversity_cm"] for g in styled])) if styled else float("nan"),
+                "pose_diversity_cm": float(np.mean([g["pose_diversity_cm"] for g in styled])) if styled else float("nan"),
                 "velocity_rmse_vs_none_max": float(np.nanmax([g.get("velocity_rmse_m_s_vs_none", np.nan)
                                                               for g in styled])) if styled else float("nan")})
     return out

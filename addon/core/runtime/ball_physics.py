@@ -106,6 +106,12 @@ def step_ball(st, rig, s, ball_out, facing, shoot, shared: SharedBall | None) ->
     frame = _Frame(st, rig, s, ball_out, facing)
     st.hand_grip = np.zeros_like(st.hand_grip)  # (set by the hand that holds a ball this frame)
     n = len(st.root_pos)
+    # A held ball moves with its holder where `root_follow` moved the root past the network's step,
+    # as far as the hands hold it (the network's hands carry it only as fast as its own root).
+    if shared is None:
+        st.ball_pos[:, :2] += st.follow_step * (st.hand_weight * ~st.ball_free)[:, None]
+    elif shared.owner is not None:
+        st.ball_pos[0, :2] += st.follow_step[shared.owner] * st.hand_weight[shared.owner]
     if shared is None:  # a ball each
         for i in range(n):
             holder = _one_ball(st, s, frame, i, None if st.ball_free[i] else i, np.array([i]), None)
@@ -519,16 +525,19 @@ def push_out_of_legs(st, rig, s, shared: bool, controlled=None) -> None:
         at = slice(None) if shared else k  # (the shared ball's one row, or each character's own)
         for c in range(len(radii)):
             ball[at], moved = out_of_capsule(ball[at], vel[at], a[k, c], b[k, c], radii[c] + s.ball_radius,
-                                             s.leg_restitution, fwd)
+                                             s.leg_restitution, fwd, level=keeps[k])
             vel[at] = np.where(keeps[k][:, None], vel[at], moved)
     if shared:
         st.ball_pos[:], st.ball_vel[:] = ball, vel
 
 
-def out_of_capsule(ball, vel, a, b, need: float, restitution: float, forward):
+def out_of_capsule(ball, vel, a, b, need: float, restitution: float, forward, level=None):
     """Balls (M, 3) with velocities (M, 3) out of the capsules a-b (M, 3) whose surface is `need`
     from the axis: moved onto it along the nearest way out (on the axis itself: `forward` (M, 2),
-    made square to the axis), the velocity's part into the capsule reflected times `restitution`."""
+    made square to the axis), the velocity's part into the capsule reflected times `restitution`.
+    Balls `level` (M,) bool move out sideways only, their height kept (a ball the character
+    controls: a sloped thigh or a hip joint's end pressed a held ball down by 2-5 cm a frame, a
+    dip the hands then lifted it out of, in mid-air), unless the way out is mostly up or down."""
     ab = b - a
     t = clip(np.add.reduce((ball - a) * ab, axis=-1) / np.maximum(np.add.reduce(ab * ab, axis=-1), 1e-12), 0, 1)
     closest = a + t[:, None] * ab
@@ -542,11 +551,23 @@ def out_of_capsule(ball, vel, a, b, need: float, restitution: float, forward):
     fwd = unit(fwd - np.sum(fwd * axis, axis=-1, keepdims=True) * axis)
     normal = np.where((dist > 1e-6)[:, None], d / np.maximum(dist, 1e-9)[:, None], fwd)
     ball, vel = np.array(ball), np.array(vel)
-    ball[inside] = closest[inside] + normal[inside] * need
+    out = closest + normal * need
+    if level is not None and np.any(level):
+        # Sideways along the normal's level part, as far as takes the ball out: the distance from
+        # the axis grows by the level part's length per metre moved that way.
+        side = length(normal[:, :2])
+        level = np.asarray(level, dtype=bool) & (side > LEVEL_MIN)
+        if level.any():
+            flat = np.concatenate([normal[:, :2] / np.maximum(side, 1e-9)[:, None], np.zeros((len(ball), 1))], axis=-1)
+            out = np.where(level[:, None], ball + flat * ((need - dist) / np.maximum(side, 1e-9))[:, None], out)
+    ball[inside] = out[inside]
     into = np.sum(vel * normal, axis=-1)
     hit = inside & (into < 0)
     vel[hit] -= (1.0 + restitution) * into[hit, None] * normal[hit]
     return ball, vel
+
+
+LEVEL_MIN = 0.4  # a controlled ball leaves a leg sideways unless its way out is steeper than ~66 degrees
 
 
 def _out_of_torso(s, ball, a, b, yaw):

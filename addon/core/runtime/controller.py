@@ -301,6 +301,7 @@ class Controller:
         st.facing_lag = st.facing_lag + st.heading_step + st.spin_step  # the command moved on
         has_ball = self.has_ball
         target_velocity = trajectory.blend_target(st, values, s, rate, has_ball)
+        st.target_velocity = target_velocity
         spin.follow_travel(st, target_velocity, s)
         if self.shared_ball:
             steal.control(st, rig, s, values[:, COLUMN["steal"]], has_ball)

@@ -1,7 +1,8 @@
 """Decode stage: one frame of network outputs advances the state.
 
-Root: the frame's step (dx, dy, dyaw), faded to 0 with the predicted Stand value and, in a spin,
-blended towards the spin's held travel and turn, integrated. The trajectory moves on one sample:
+Root: the frame's step (dx, dy, dyaw), faded to 0 with the predicted Stand value, its travel
+moved `root_follow` of the way to the commanded velocity and, in a spin, blended towards the
+spin's held travel and turn, integrated. The trajectory moves on one sample:
 its current key from the root output, its future the predicted keys (interpolated). Posture: the
 blend of the prediction and previous + velocity / 30. Contacts; phases by `advance_phases` on the
 7 keys now .. +1 s with the predicted update / state vectors.
@@ -27,6 +28,10 @@ def advance(st, encoder: Encoder, s, out: Outputs) -> np.ndarray:
     delta = np.zeros((n, 3))
     delta[:, :2] = root[:, ROOT.delta] * fade[:, None]
     delta = to_world(old_facing, delta)
+    # The root follows the command (`root_follow`), as the network moves it (faded with its Stand).
+    follow = (st.target_velocity - delta[:, :2] / FRAME_S) * (s.root_follow * fade)[:, None]
+    st.follow_step = follow * FRAME_S
+    delta[:, :2] += st.follow_step
     dyaw = root[:, ROOT.turn][:, 0] * fade
     ws = st.spin_weight
     spin = ws.any()
@@ -38,6 +43,7 @@ def advance(st, encoder: Encoder, s, out: Outputs) -> np.ndarray:
     facing = yaw_vec(st.root_yaw)
     # Trajectory: one sample on; the current one from the root output; the future predicted.
     now = from_root(root, ROOT, facing, None)  # the current key's values, turned into the world
+    now[:, ROOT.velocity] += follow  # (the trajectory's velocity is the root's)
     if spin:
         now[:, ROOT.velocity] += (st.spin_velocity - now[:, ROOT.velocity]) * ws[:, None]
     current = pack(CONTROL, position=st.root_pos[:, :2], direction=facing, velocity=now[:, ROOT.velocity],

@@ -136,6 +136,30 @@ def release_peak(s, far):
     return clip(s.release_lift_per_m * np.asarray(far), s.release_lift_min_m, s.release_lift_max_m)
 
 
+def roll_heel(rig, s, g_rot, g_pos, tips, goal, hip_pos, limit, over) -> np.ndarray:
+    """A foot whose ankle `goal` (N, S, 3; its toe tip `tips` before the move) is farther than
+    `limit` from the hip rolls up onto its ball (the toe joint; without one, the toe tip) as a foot
+    pushing off does: the ankle turns about the ball towards the hip, by at most
+    `max_heel_roll_deg`, the toes keeping their place and world rotation. Turns the ankles' world
+    rotations in g_rot (in place) where `over`; returns the new ankle goals (still out of reach
+    where the roll was not enough: the lock slides for the rest)."""
+    end = rig.leg_chains[:, 2]
+    ankle = g_pos[:, end]
+    ball = np.where((rig.leg_balls >= 0)[None, :, None], g_pos[:, np.maximum(rig.leg_balls, 0)], tips)
+    pivot = goal + (ball - ankle)  # where the ball is once the ankle is on its goal
+    f, u = goal - pivot, hip_pos - pivot
+    lf, lu = length(f), np.maximum(length(u), 1e-9)
+    # The ankle on the circle of radius lf about the ball, `limit` from the hip: the angle it must
+    # make with the ball-to-hip line (law of cosines), against the angle it makes now.
+    want = np.arccos(clip((lf ** 2 + lu ** 2 - limit ** 2) / np.maximum(2 * lf * lu, 1e-12), -1.0, 1.0))
+    now = np.arccos(clip(np.add.reduce(f * u, axis=-1) / np.maximum(lf * lu, 1e-12), -1.0, 1.0))
+    angle = np.where(over, clip(now - want, 0.0, np.radians(s.max_heel_roll_deg)), 0.0)
+    axis = cross(f, u)
+    roll = quat.from_axis_angle(axis / np.maximum(length(axis, True), 1e-12), angle)
+    g_rot[:, end] = quat.multiply(roll, g_rot[:, end])
+    return pivot + quat.rotate(roll, f)
+
+
 def lock_feet(st, rig, s, g_rot, g_pos, toes) -> bool:
     """Foot locking: update the lock state and bend the legs in g_rot (in place) so that the
     foot ends (toe tips, where the contact detector measures a foot contact) stay where they
@@ -145,7 +169,8 @@ def lock_feet(st, rig, s, g_rot, g_pos, toes) -> bool:
     brought down onto the floor) blends in over `lock_blend_in_s` and, letting go, out over
     `plant_release_s`, so a lock never pops; a foot the leg cannot reach down to is planted as
     low as it reaches (the lock does not slide for it). A lock the leg cannot hold without
-    stretching beyond `max_leg_extension` slides just enough; one the network's toe has left
+    stretching beyond `max_leg_extension` first rolls onto its ball (`roll_heel`), then slides just
+    enough; one the network's toe has left
     `lock_max_offset_m` behind steps (lets go and locks afresh under the toe). Letting go, the foot
     swings back to the network's toe on an arc above the floor. Returns whether a leg changed."""
     sides = rig.leg_sides
@@ -254,6 +279,10 @@ def lock_feet(st, rig, s, g_rot, g_pos, toes) -> bool:
     d = goal - hip_pos
     reach = np.sqrt(np.add.reduce(d * d, axis=-1))
     over = (reach > limit) & active.any(axis=0)  # (a leg at rest is left alone)
+    if over.any():  # first the heel rises (the foot rolls onto its ball), then what is left slides
+        goal = roll_heel(rig, s, g_rot, g_pos, toe, goal, hip_pos, limit, over)
+        d = goal - hip_pos
+        over &= np.add.reduce(d * d, axis=-1) > (limit + 1e-6) ** 2
     if over.any():  # slide the lock horizontally towards the hip, just enough
         flat = np.sqrt(np.sum(d[..., :2] * d[..., :2], axis=-1))
         allowed = np.sqrt(np.maximum(limit ** 2 - d[..., 2] ** 2, 0.0))

@@ -53,6 +53,13 @@ class Rig:
         # The legs the foot IK works on, as arrays so both legs go through one pass.
         self.leg_sides = np.array([k for k, c in enumerate(legs) if c is not None], dtype=int)
         self.leg_chains = np.array([c for c in legs if c is not None], dtype=int).reshape(-1, 3)
+        # The joint each leg's foot rolls about pushing off (`foot_ik.roll_heel`): its toe joint below
+        # the ankle, or -1 (none: the toe tip).
+        def ball(side, chain):
+            toe = roles.get(f"{side}_toe")
+            j = names.index(toe) if toe in names else -1
+            return j if j >= 0 and j != chain[2] and self.ancestors[j, chain[2]] else -1
+        self.leg_balls = np.array([ball(side, c) for side, c in zip(SIDES, legs) if c is not None], dtype=int)
         self.leg_lengths = np.array([float(np.linalg.norm(offsets[c[1]]) + np.linalg.norm(offsets[c[2]]))
                                      for c in legs if c is not None])
         self.hands = [names.index(roles[f"{s}_hand"]) if roles.get(f"{s}_hand") in names else None for s in SIDES]

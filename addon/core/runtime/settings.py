@@ -29,6 +29,11 @@ class ControllerSettings:
     # Root motion * (1 - clip((stand - from) / (1 - from))). The reference fades from 0; the Stand value
     # lags a start by ~0.5 s, so fading only above 0.5 starts 0.5 s sooner (docs/runtime.md).
     stand_fade_from: float = 0.5
+    # The root's travel velocity closes this share of its gap to the commanded one each frame (0: the
+    # network's root motion as predicted, the paper's; 1: the root goes at the command): the
+    # network's first stride from standing is the data's, 75-80 % of the speed for 0.5-1 s, and its
+    # walk overshoots the stick. The legs follow through the foot locks (docs/runtime.md "Root motion").
+    root_follow: float = 0.6
     foot_ik: bool = True
     contact_threshold: float = 0.5
     ball_contact_threshold: float = 0.1  # ball-floor contact: the ball is snapped to the floor smoothly up to this
@@ -43,6 +48,10 @@ class ControllerSettings:
     max_hip_drop_m: float = 0.0  # off by default: it planted the feet but raised skating and mean jerk (docs/evaluation.md)
     hip_drop_speed: float = 0.1
     max_leg_extension: float = 0.975  # of the leg's length (the network's own legs: 99 % below 0.975)
+    # A planted foot the leg cannot hold at max_leg_extension first rolls onto its ball (the heel
+    # rises, the toes stay), by up to this much, before its lock slides. (In the CMU clips the foot
+    # pitches up by a median 40 degrees within a foot contact, 59 at the 90th percentile.)
+    max_heel_roll_deg: float = 40.0
     # A lock never holds the toe farther than this (on the floor) from where the network puts it: a
     # contact predicted on for too long otherwise drags a leg far behind a moving body. Past it the
     # foot steps (lets go and swings after the network's toe; a spin's pivot foot slides instead).

@@ -36,6 +36,8 @@ class CharacterState:
     steal_block: np.ndarray  # (N,) seconds until the character may steal (it just lost the ball)
     pending_turn: np.ndarray  # (N,) a per-step turn not yet spread over frames
     facing_lag: np.ndarray  # (N,) the commanded facing (heading + spin) less the root's, unwrapped: its sign says which way round to turn
+    target_velocity: np.ndarray  # (N, 2) the controls' travel velocity for the next sample, world (root_follow)
+    follow_step: np.ndarray  # (N, 2) how far root_follow moved the root this frame (a held ball goes with it)
     style_weight: np.ndarray  # (N,) how much of its style's noise a character gets now (less while it misses the command), 0..1
     # histories (30 Hz samples) and predictions
     traj: np.ndarray  # (N, 61, 17) control rows: -1 s .. now .. +1 s
@@ -87,7 +89,7 @@ class CharacterState:
             root_pos=zeros((n, 3)), root_yaw=zeros(n), heading=zeros(n), spin_offset=zeros(n), spin_goal=zeros(n),
             spin_speed=zeros(n), spin_weight=zeros(n), spin_velocity=zeros((n, 2)), pivot_side=np.full(n, -1),
             spin_step=zeros(n), heading_step=zeros(n), pivot_weight=zeros(n), steal_weight=zeros(n),
-            steal_side=zeros(n, dtype=int), steal_block=zeros(n), pending_turn=zeros(n), facing_lag=zeros(n), style_weight=np.ones(n),
+            steal_side=zeros(n, dtype=int), steal_block=zeros(n), pending_turn=zeros(n), facing_lag=zeros(n), target_velocity=zeros((n, 2)), follow_step=zeros((n, 2)), style_weight=np.ones(n),
             traj=zeros((n, SAMPLES, CONTROL_PER_KEY)), ball_hist=zeros((n, PAST + 1, 3)),
             ball_vel_hist=zeros((n, PAST + 1, 3)), contact_hist=zeros((n, PAST + 1, contacts)),
             phase_hist=zeros((n, PAST + 1, contacts, PHASE_PER_BONE)),
