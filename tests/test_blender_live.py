@@ -19,6 +19,7 @@ import bpy  # noqa: E402
 from addon.blender.data import anim, control_rig  # noqa: E402
 from addon.blender.jobs import bake, live as live_session  # noqa: E402
 from addon.blender.jobs.live import Character, LiveSession  # noqa: E402
+from addon.core.runtime.settings import ControllerSettings  # noqa: E402
 from addon.blender.ops import live_ops  # noqa: E402
 from addon.blender.ui import live_props  # noqa: E402
 from addon.core.errors import CourtsideError  # noqa: E402
@@ -231,8 +232,13 @@ def test_modal_operator_with_fake_events(armature):
     context.view_layer.objects.active = armature
     assert live_ops.COURTSIDE_OT_live_start.poll(context)
     action = armature.animation_data.action
+    status = context.window_manager.courtside_live
+    assert status.root_follow == pytest.approx(ControllerSettings.root_follow)  # the panel's Follow Stick
+    status.root_follow = 0.25
     session = live_ops.start_session(context)  # loads the default network into the scene
     assert context.scene.courtside.network.is_default
+    assert session.controller.settings.root_follow == pytest.approx(0.25)
+    status.root_follow = ControllerSettings.root_follow
     operator = _ModalOperator(session)
     assert operator.modal(context, _Event('W', 'PRESS')) == {'RUNNING_MODAL'}  # consumed
     assert "W" in session.pressed

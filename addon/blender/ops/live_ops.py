@@ -15,6 +15,7 @@ import bpy
 from ...core import styles as core_styles
 from ...core.errors import CourtsideError
 from ...core.frame_clock import FrameClock
+from ...core.runtime.settings import ControllerSettings
 from ..data import prefs
 from ..data.network import default_network_path, scene_bundle
 from ..jobs import live as live_session
@@ -69,9 +70,10 @@ def characters_from_context(context) -> list[Character]:
 def start_session(context) -> LiveSession:
     if active_session() is not None:
         raise CourtsideError("a live session is already running (ESC stops it)")
+    status = context.window_manager.courtside_live
     session = LiveSession(scene_bundle(context), characters_from_context(context), scene=context.scene,
-                          user_styles=prefs.user_styles_folder(),
-                          shared_ball=context.window_manager.courtside_live.shared_ball)
+                          user_styles=prefs.user_styles_folder(), shared_ball=status.shared_ball,
+                          settings=ControllerSettings(root_follow=status.root_follow))
     session.start()
     _state.update(session=session, stop=False)
     return session

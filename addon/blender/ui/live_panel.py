@@ -46,6 +46,7 @@ class COURTSIDE_PT_live(SidebarPanel, bpy.types.Panel):
         row = layout.row()
         row.enabled = live_ops.active_session() is None
         row.prop(status, "shared_ball")
+        row.prop(status, "root_follow", slider=True)
         row = layout.row(align=True)
         if live_ops.active_session() is None:
             row.operator(live_ops.COURTSIDE_OT_live_start.bl_idname, icon='PLAY')

@@ -12,6 +12,7 @@ import bpy
 
 from ...core import styles as core_styles
 from ...core.errors import CourtsideError
+from ...core.runtime.settings import ControllerSettings
 from ..data.control_rig import is_control_rig
 from ..data.prefs import user_styles_folder
 
@@ -60,6 +61,10 @@ class COURTSIDE_PG_live_status(bpy.types.PropertyGroup):
     shared_ball: bpy.props.BoolProperty(
         name="One Ball", default=False,
         description="The characters share one ball: the first starts with it, the others defend and steal it (F)")
+    root_follow: bpy.props.FloatProperty(
+        name="Follow Stick", default=ControllerSettings.root_follow, min=0.0, max=1.0, subtype='FACTOR',
+        description="How much of its gap to the commanded velocity the root closes each frame "
+                    "(0: the network's own root motion, slower to start and stop)")
 
 
 class COURTSIDE_PG_bake_settings(bpy.types.PropertyGroup):
