@@ -607,33 +607,6 @@ def test_a_gather_that_slips_is_dribbled_back_up_and_shot():
     assert gaps[release - 1] < 0.2 and ball[release + 10, 2] > ball[release, 2] + 0.8  # from the hands, up
 
 
-def test_a_press_during_a_dribble_picks_the_ball_up_at_its_bounce_top_and_shoots():
-    """Showcase `subtle` seed 4 (the 8-seed grid): the last push before the press comes back up to
-    0.84 m while the network already holds its hands at 1.2 m for the gather, 37-48 cm above it.
-    With the hands reaching `hand_reach_m` (0.55 m) the ball bounced on in front and no shot left;
-    an armed shot's hands reach `shot_reach_m` / `shot_ik_max_m`, take it at the top and shoot it,
-    from the hands and up towards the rim. Unarmed, the reach is the dribble's."""
-    from addon.core.runtime.pose import hand_reach
-
-    bundle = load_bundle(DEFAULT)
-    style = get_style("subtle").with_seed(4)
-    c, values, results, gaps = _preset_take(bundle, "showcase", style)
-    ball, free = np.array([r.ball for r in results]), np.array([r.ball_free for r in results])
-    press = int(np.argmax(values[:, CHANNEL_NAMES.index("shoot")] > 0.5))
-    assert free[press:press + 37].any()
-    release = press + int(np.argmax(free[press:]))
-    assert gaps[release - 1] < 0.2 and ball[release + 10, 2] > ball[release, 2] + 0.8
-    dribble = ControllerSettings(shot_reach_m=ControllerSettings.hand_reach_m,
-                                 shot_ik_max_m=ControllerSettings.hand_ik_max_m)
-    _, _, before, _ = _preset_take(bundle, "showcase", style, dribble)
-    assert not np.array([r.ball_free for r in before])[press:press + 37].any()  # what it did
-    s, st = c.settings, c.state
-    st.shot_clock[:] = -1.0
-    assert tuple(map(float, hand_reach(st, s, 0))) == (s.hand_reach_m, s.hand_ik_max_m)
-    st.shot_clock[:] = 0.2
-    assert tuple(map(float, hand_reach(st, s, 0))) == (s.shot_reach_m, s.shot_ik_max_m)
-
-
 def test_ball_is_pushed_out_of_the_torso(tiny):
     bundle, skeleton = tiny
     c = settled(bundle, skeleton)

@@ -104,15 +104,6 @@ def palms(rig: Rig, g_rot, g_pos) -> np.ndarray:
     return out
 
 
-def hand_reach(st, s, holder) -> tuple:
-    """How far character `holder`'s hands reach for its ball (`hand_reach_m`) and the arm's IK brings a
-    palm onto it (`hand_ik_max_m`); while a shot is armed farther (`shot_reach_m`, `shot_ik_max_m`):
-    a press during a dribble picks the ball up at its bounce top, where the network has already
-    lifted its hands for the gather (holder: an index, or an index array: arrays back)."""
-    armed = st.shot_clock[holder] >= 0.0
-    return (np.where(armed, s.shot_reach_m, s.hand_reach_m), np.where(armed, s.shot_ik_max_m, s.hand_ik_max_m))
-
-
 def hands_to_ball(state, rig: Rig, settings) -> bool:
     """The hands holding the ball (`state.hand_grip`, set by the ball stage) are guided onto its
     surface by the arm's two-bone IK, by their grip (followed at most over `hand_ik_blend_s`, and by
@@ -129,7 +120,6 @@ def hands_to_ball(state, rig: Rig, settings) -> bool:
     g_pos = st.g_pos
     left = np.stack([-np.sin(st.root_yaw), np.cos(st.root_yaw), np.zeros(len(g_rot))], axis=-1)
     palm = palms(rig, g_rot, g_pos)
-    ik_max = hand_reach(st, settings, np.arange(len(g_rot)))[1][:, None]  # (farther while a shot is armed)
     changed = False
     for side, chain in enumerate(rig.arms):
         w = grip[:, side]
@@ -142,7 +132,7 @@ def hands_to_ball(state, rig: Rig, settings) -> bool:
         wrist = g_pos[:, hand]
         move = surface - palm[:, side]
         size = np.linalg.norm(move, axis=-1, keepdims=True)
-        move = move * np.minimum(1.0, ik_max / np.maximum(size, 1e-9))  # (the reach: no further)
+        move = move * np.minimum(1.0, settings.hand_ik_max_m / np.maximum(size, 1e-9))  # (the reach: no further)
         goal = wrist + move * w[:, None]
         elbow, swing = two_bone_ik(g_pos[:, upper], g_pos[:, middle], wrist, goal, left)
         rows = (w > 0)[:, None]

@@ -98,11 +98,6 @@ class ControllerSettings:
     # The arm IK onto the ball moves the palm at most this far; only a palm within hand_hold_m + this
     # of its surface moves the ball (nearer, the arm brings it on; farther, it reaches, the ball flies on)
     hand_ik_max_m: float = 0.4
-    # While a shot is armed the hands reach this far for the ball and the arm's IK brings a palm this
-    # far onto it: a press during a dribble picks the ball up at its bounce top, where the network
-    # has already lifted its hands for the gather (traced: 37-48 cm above it, no shot released).
-    shot_reach_m: float = 0.8
-    shot_ik_max_m: float = 0.6
     hand_ik_blend_s: float = 0.2  # the arm IK onto a held ball follows the grip at most this fast (0 to 1)
     free_ball_physics: bool = True  # False: a controlled ball follows the network wherever the hands are
     # A dribbling push is as fast as the bounce back up to the hand needs, and aimed clear of the legs;
