@@ -607,6 +607,33 @@ def test_a_gather_that_slips_is_dribbled_back_up_and_shot():
     assert gaps[release - 1] < 0.2 and ball[release + 10, 2] > ball[release, 2] + 0.8  # from the hands, up
 
 
+def test_a_press_during_a_dribble_picks_the_ball_up_and_shoots():
+    """Showcase `subtle` seed 4 (the 8-seed grid): the last push before the press comes back up to
+    0.84 m while the network already holds its hands at 1.2 m for the gather, 37-48 cm above it.
+    With the dribble's reach (`hand_reach_m` 0.55, the arm's IK 0.4 m) the ball bounced on in front
+    and no shot left; an armed press that finds the ball out of the hands and below them picks it
+    up (`shot_reach_m`, `shot_ik_max_m`, until the hands hold it) and the shot leaves from the
+    hands, up towards the rim. A gather already in the hands (the README demo's take, `subtle`
+    seed 1) is shot as before, on the same frame."""
+    bundle = load_bundle(DEFAULT)
+    dribble = ControllerSettings(shot_reach_m=ControllerSettings.hand_reach_m,
+                                 shot_ik_max_m=ControllerSettings.hand_ik_max_m)
+
+    def shot(seed, settings=None):
+        c, values, results, gaps = _preset_take(bundle, "showcase", get_style("subtle").with_seed(seed), settings)
+        ball, free = np.array([r.ball for r in results]), np.array([r.ball_free for r in results])
+        press = int(np.argmax(values[:, CHANNEL_NAMES.index("shoot")] > 0.5))
+        window = free[press:press + 37]
+        release = press + int(np.argmax(window)) if window.any() else None
+        return release, ball, gaps
+
+    release, ball, gaps = shot(4)
+    assert release is not None
+    assert gaps[release - 1] < 0.2 and ball[release + 10, 2] > ball[release, 2] + 0.8  # from the hands, up
+    assert shot(4, dribble)[0] is None  # what it did
+    assert shot(1)[0] == shot(1, dribble)[0] is not None
+
+
 def test_ball_is_pushed_out_of_the_torso(tiny):
     bundle, skeleton = tiny
     c = settled(bundle, skeleton)

@@ -188,7 +188,15 @@ def _carry(st, s, frame: _Frame, row: int, holder: int, shared: SharedBall | Non
     before = st.hand_weight[holder]
     palms, contact = frame.palms[holder], st.contacts[holder, HAND_CONTACTS]
     # (a hand holds the ball where the network has its own ball in that hand too)
-    grips = np.minimum(hand_grips(s, palms, contact, pos), hand_grips(s, palms, contact, frame.net_pos[holder]))
+    # An armed press that finds the ball out of the hands and below them picks it up (`shot_reach_m`),
+    # until the hands hold it.
+    if not armed:
+        st.picking_up[holder] = False
+    elif before < s.pick_up_below and pos[2] + s.ball_radius < palms[:, 2].min():
+        st.picking_up[holder] = True
+    picking = bool(st.picking_up[holder])
+    reach = s.shot_reach_m if picking else s.hand_reach_m
+    grips = np.minimum(hand_grips(s, palms, contact, pos, reach), hand_grips(s, palms, contact, frame.net_pos[holder], reach))
     st.pushed[holder] &= vel[2] <= 0.0
     if st.pushed[holder] and s.free_ball_physics:
         grips[:] = 0.0  # pushed down: the hand meets it again on its way back up, not on its way down
@@ -235,7 +243,9 @@ def _carry(st, s, frame: _Frame, row: int, holder: int, shared: SharedBall | Non
     start = pos.copy()
     flight_z = _flight(pos, vel, s, 1)[1, 2] if vel[2] < 0.0 else None  # (falling: where it falls to)
     if s.free_ball_physics:  # only a palm at the ball moves it (a hand reaching for it does not yet)
-        w *= _touching(s, palms, grips, pos)
+        w *= _touching(s, palms, grips, pos, s.shot_ik_max_m if picking else None)
+    if picking and st.hand_weight[holder] >= s.pick_up_held:
+        st.picking_up[holder] = False
     if not ballistic_held(st, s, row, w):
         return True
     # Held: the ball rides on the holding palms, on the side of them the network has its ball, as
@@ -306,12 +316,12 @@ def _below_lift_top(st, s, holder: int, height: float, neck: float = np.inf) -> 
     return float(high - height) if high - low >= s.shot_lift_m or high > neck else None
 
 
-def _touching(s, palms: np.ndarray, grips: np.ndarray, ball: np.ndarray) -> float:
+def _touching(s, palms: np.ndarray, grips: np.ndarray, ball: np.ndarray, ik_max=None) -> float:
     """How much a gripping palm is at the ball, 0..1: full within `hand_hold_m` of its surface, none
     from `hand_hold_m + hand_ik_max_m` on (the farthest the arm's IK brings a palm onto the ball).
     A grip whose palm is farther reaches for the ball but does not move it: a ball moved by a hand
     30 cm away stops and turns in mid-air."""
-    near = palm_nearness(s, palms, ball, s.hand_hold_m + s.hand_ik_max_m)
+    near = palm_nearness(s, palms, ball, s.hand_hold_m + (s.hand_ik_max_m if ik_max is None else ik_max))
     return float(np.max(np.where(grips > 0.0, near, 0.0)))
 
 
@@ -344,12 +354,12 @@ def ballistic_held(st, s, row: int, w: float) -> bool:
     return False
 
 
-def hand_grips(s, palms: np.ndarray, contact: np.ndarray, ball: np.ndarray) -> np.ndarray:
+def hand_grips(s, palms: np.ndarray, contact: np.ndarray, ball: np.ndarray, reach=None) -> np.ndarray:
     """(..., 2) how much each hand holds a ball, 0..1: its palm's (palms (..., 2, 3)) nearness to the
     ball's surface (1 within `hand_hold_m`, 0 from `hand_reach_m` on) times its predicted hand
     contact (contact (..., 2), 0..1; full from `contact_threshold` on)."""
     touching = smoothstep(np.asarray(contact) / max(s.contact_threshold, 1e-6))
-    return palm_nearness(s, palms, ball, s.hand_reach_m) * touching
+    return palm_nearness(s, palms, ball, s.hand_reach_m if reach is None else reach) * touching
 
 
 def palm_nearness(s, palms: np.ndarray, ball: np.ndarray, far: float) -> np.ndarray:

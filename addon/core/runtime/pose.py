@@ -132,7 +132,8 @@ def hands_to_ball(state, rig: Rig, settings) -> bool:
         wrist = g_pos[:, hand]
         move = surface - palm[:, side]
         size = np.linalg.norm(move, axis=-1, keepdims=True)
-        move = move * np.minimum(1.0, settings.hand_ik_max_m / np.maximum(size, 1e-9))  # (the reach: no further)
+        reach = np.where(st.picking_up, settings.shot_ik_max_m, settings.hand_ik_max_m)[:, None]
+        move = move * np.minimum(1.0, reach / np.maximum(size, 1e-9))  # (the reach: no further)
         goal = wrist + move * w[:, None]
         elbow, swing = two_bone_ik(g_pos[:, upper], g_pos[:, middle], wrist, goal, left)
         rows = (w > 0)[:, None]

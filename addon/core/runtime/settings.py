@@ -98,6 +98,14 @@ class ControllerSettings:
     # The arm IK onto the ball moves the palm at most this far; only a palm within hand_hold_m + this
     # of its surface moves the ball (nearer, the arm brings it on; farther, it reaches, the ball flies on)
     hand_ik_max_m: float = 0.4
+    # An armed shot whose ball is out of the hands (held under pick_up_below) and below both palms
+    # picks it up: the hands reach this far for it and the arm's IK brings a palm this far onto it,
+    # until they hold it (pick_up_held): the network lifts its hands for the gather at the press,
+    # wherever the ball is (traced: 37-48 cm above a dribble's bounce top, no shot released).
+    shot_reach_m: float = 0.8
+    shot_ik_max_m: float = 0.6
+    pick_up_below: float = 0.2
+    pick_up_held: float = 0.9
     hand_ik_blend_s: float = 0.2  # the arm IK onto a held ball follows the grip at most this fast (0 to 1)
     free_ball_physics: bool = True  # False: a controlled ball follows the network wherever the hands are
     # A dribbling push is as fast as the bounce back up to the hand needs, and aimed clear of the legs;

@@ -65,6 +65,7 @@ class CharacterState:
     dribble_spot: np.ndarray  # (N, 2) where on the floor it was then, in the root frame
     pushed: np.ndarray  # (N,) a dribble push's ball on its way down (no hand takes it before the bounce)
     letting_go: np.ndarray  # (N,) a palm on top is letting go of the ball on its way down
+    picking_up: np.ndarray  # (N,) an armed shot's hands reach down for a ball out of them (until they hold it)
     contacts: np.ndarray  # (N, C) predicted contacts, 0..1
     actions: np.ndarray  # (N, 5) predicted actions
     # foot locks
@@ -99,7 +100,7 @@ class CharacterState:
             shot_clock=np.full(n, -1.0), shot_low=np.full(n, NEVER_S), shot_high=np.full(n, -NEVER_S),
             hand_weight=zeros(n), hand_grip=zeros((n, 2)), hand_reach=zeros((n, 2)), palms_shown=zeros((n, 2, 3)),
             dribble_top=zeros(n), dribble_spot=zeros((n, 2)),
-            pushed=zeros(n, dtype=bool), letting_go=zeros(n, dtype=bool),
+            pushed=zeros(n, dtype=bool), letting_go=zeros(n, dtype=bool), picking_up=zeros(n, dtype=bool),
             contacts=zeros((n, contacts)), actions=zeros((n, labels)), lock_pos=zeros((n, 2, 3)),
             lock_weight=zeros((n, 2)), locked=zeros((n, 2), dtype=bool), unlocked_s=zeros((n, 2)), toe_last=zeros((n, 2, 3)),
             toe_known=zeros(n, dtype=bool), plant_weight=zeros((n, 2)), hip_need=np.full(n, -1e3), hip_drop=zeros(n),
