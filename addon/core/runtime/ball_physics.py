@@ -67,6 +67,7 @@ SHOWN_SLACK_M = 0.02  # a palm shown this much farther than holding distance is 
 PALM_GAP_M = 0.01  # a held ball's surface this far from the palm centre (the fingers' pads)
 DRIBBLE_CLEAR_STEP_M, DRIBBLE_CLEAR_STEPS = 0.03, 12
 DRIBBLE_CLEAR_FROM = 3  # frames after the push (the ball is where the hand let it go before that)
+LEVEL_MIN = 0.4  # a controlled ball leaves a leg sideways unless its way out is steeper than ~66 degrees
 
 
 def shot_velocity(start: np.ndarray, facing: np.ndarray, floor: float = 0.0, gravity: float = GRAVITY,
@@ -181,7 +182,7 @@ def _carry(st, s, frame: _Frame, row: int, holder: int, shared: SharedBall | Non
     # out of the character's control radius.
     away = s.free_ball_physics and length(pos[:2] - st.root_pos[holder, :2]) > BALL_CONTROL_RADIUS
     if not net or away:
-        st.hand_weight[holder], st.hand_grip[holder] = 0.0, 0.0
+        st.hand_weight[holder], st.hand_grip[holder], st.picking_up[holder] = 0.0, 0.0, False
         return False
     # The hand's grip: a palm predicting contact within reach of the ball's surface. It takes hold
     # over grip_blend_s and lets go at once.
@@ -286,6 +287,7 @@ def _shoot(st, s, frame: _Frame, holder: int, pos, vel) -> None:
     """The held ball leaves as the shot (`shot_velocity`); one shot per press."""
     vel[:] = shot_velocity(pos, frame.facing[holder], s.floor, s.gravity)
     st.shoot_time[holder], st.shot_clock[holder] = SHOT_TAKEN_S, NOT_ARMED
+    st.picking_up[holder] = False
 
 
 def _shot_leaves(st, s, holder: int, height: float, rising: float, net: bool, neck: float = np.inf) -> bool:
@@ -575,9 +577,6 @@ def out_of_capsule(ball, vel, a, b, need: float, restitution: float, forward, le
     hit = inside & (into < 0)
     vel[hit] -= (1.0 + restitution) * into[hit, None] * normal[hit]
     return ball, vel
-
-
-LEVEL_MIN = 0.4  # a controlled ball leaves a leg sideways unless its way out is steeper than ~66 degrees
 
 
 def _out_of_torso(s, ball, a, b, yaw):

@@ -153,9 +153,9 @@ def roll_heel(rig, s, g_rot, g_pos, tips, goal, hip_pos, limit, over) -> np.ndar
     # make with the ball-to-hip line (law of cosines), against the angle it makes now.
     want = np.arccos(clip((lf ** 2 + lu ** 2 - limit ** 2) / np.maximum(2 * lf * lu, 1e-12), -1.0, 1.0))
     now = np.arccos(clip(np.add.reduce(f * u, axis=-1) / np.maximum(lf * lu, 1e-12), -1.0, 1.0))
-    angle = np.where(over, clip(now - want, 0.0, np.radians(s.max_heel_roll_deg)), 0.0)
-    axis = cross(f, u)
-    roll = quat.from_axis_angle(axis / np.maximum(length(axis, True), 1e-12), angle)
+    axis = cross(f, u)  # (ankle, ball and hip in a line: no plane to turn in, no roll)
+    turnable = over & (length(axis) > 1e-9 * lf * lu)
+    roll = quat.from_axis_angle(axis, np.where(turnable, clip(now - want, 0.0, np.radians(s.max_heel_roll_deg)), 0.0))
     g_rot[:, end] = quat.multiply(roll, g_rot[:, end])
     return pivot + quat.rotate(roll, f)
 
